@@ -1,0 +1,284 @@
+"""The planning problem every planner is given, its validity checks and its static objective.
+
+Angles are radians and torques N·m throughout; degrees live only in scenario files
+and at the CLI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dynamics.arm import PlanarArm
+from planners.obstacles import Obstacle
+
+DEFAULT_COST_STEP_RAD = float(np.deg2rad(0.5))
+DEFAULT_MOTION_RESOLUTION_RAD = float(np.deg2rad(1.0))
+
+
+@dataclass
+class Problem:
+    """A rest-to-rest lifting task for a planar arm.
+
+    Attributes:
+        arm: the arm and its payload.
+        q_min, q_max: joint bounds, rad, shape (n,).
+        tau_max: static/dynamic joint torque limits |tau_j| <= tau_max_j, N·m, shape (n,).
+        start, goal: configurations, rad, shape (n,).
+        qd_max: optional joint speed limits, rad/s, shape (n,).
+        qdd_max: optional joint acceleration limits, rad/s^2, shape (n,).
+        obstacles: circles, boxes and floors in the arm's plane.
+        link_radius_m: half-thickness of every link for collision checks, m.
+        duration_s: T for time-based objectives (fixed-T law, collocation), s.
+        torque_weight: W, per-joint weights of the torque objective, shape (n,).
+        length_weight: weight on joint-space arc length, (N·m)^2 (same units as the rate).
+        motion_resolution_rad: largest joint step (inf-norm) between validity checks along a motion.
+        cost_step_rad: largest joint step (2-norm) of the trapezoid rule in :meth:`path_static_cost`.
+        name, description: for tables; source: the scenario file it came from.
+    """
+
+    arm: PlanarArm
+    q_min: np.ndarray
+    q_max: np.ndarray
+    tau_max: np.ndarray
+    start: np.ndarray
+    goal: np.ndarray
+    qd_max: np.ndarray | None = None
+    qdd_max: np.ndarray | None = None
+    obstacles: tuple[Obstacle, ...] = ()
+    link_radius_m: float = 0.0
+    duration_s: float = 2.0
+    torque_weight: np.ndarray | None = None
+    length_weight: float = 0.0
+    motion_resolution_rad: float = DEFAULT_MOTION_RESOLUTION_RAD
+    cost_step_rad: float = DEFAULT_COST_STEP_RAD
+    name: str = "problem"
+    description: str = ""
+    source: str = ""
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = self.arm.n
+        for f in ("q_min", "q_max", "tau_max", "start", "goal", "qd_max", "qdd_max", "torque_weight"):
+            v = getattr(self, f)
+            if v is None:
+                if f == "torque_weight":
+                    setattr(self, f, np.ones(n))
+                continue
+            arr = np.asarray(v, dtype=float).reshape(-1)
+            if arr.shape != (n,):
+                raise ValueError(f"{f} must have {n} entries (one per joint), got {arr.size}")
+            setattr(self, f, arr)
+        self.obstacles = tuple(self.obstacles)
+        if np.any(self.q_min >= self.q_max):
+            raise ValueError("q_min must be below q_max for every joint")
+        if np.any(self.tau_max <= 0):
+            raise ValueError("tau_max must be positive for every joint")
+
+    @property
+    def n(self) -> int:
+        return self.arm.n
+
+    def replace(self, **changes: Any) -> Problem:
+        """A copy with some fields changed (e.g. ``arm=problem.arm.with_payload(10)``)."""
+        return dataclasses.replace(self, **changes)
+
+    # ----------------------------------------------------------- validity
+
+    def in_bounds(self, q: np.ndarray) -> np.ndarray:
+        q = np.asarray(q, dtype=float)
+        return np.all((q >= self.q_min - 1e-12) & (q <= self.q_max + 1e-12), axis=-1)
+
+    def torque_ok(self, q: np.ndarray) -> np.ndarray:
+        """|static torque| within its limit on every joint; (..., n) -> (...)."""
+        return np.all(np.abs(self.arm.static_torques(q)) <= self.tau_max, axis=-1)
+
+    def link_clearances(self, q: np.ndarray) -> np.ndarray:
+        """Signed distance of each thickened link to the nearest obstacle, m; (..., n) -> (..., n)."""
+        q = np.asarray(q, dtype=float)
+        pts = self.arm.joint_positions(q)
+        a, b = pts[..., :-1, :], pts[..., 1:, :]
+        d = np.full(q.shape, np.inf)
+        for ob in self.obstacles:
+            d = np.minimum(d, ob.segment_distance(a, b))
+        return d - self.link_radius_m
+
+    def clearance(self, q: np.ndarray) -> np.ndarray:
+        """Signed distance of the arm to the nearest obstacle, m (inf without obstacles); (..., n) -> (...)."""
+        return np.min(self.link_clearances(q), axis=-1)
+
+    def collision_free(self, q: np.ndarray) -> np.ndarray:
+        if not self.obstacles:
+            return np.ones(np.shape(q)[:-1], dtype=bool)
+        return self.clearance(q) > 0
+
+    def is_valid(self, q: np.ndarray) -> np.ndarray:
+        """Inside the bounds, static torques within limits, no link touching an obstacle; (..., n) -> (...)."""
+        q = np.asarray(q, dtype=float)
+        ok = self.in_bounds(q) & self.torque_ok(q)
+        if self.obstacles:
+            ok &= self.collision_free(q)
+        return ok
+
+    def invalid_reason(self, q: np.ndarray) -> str:
+        """Why one configuration (n,) is invalid, in words (degrees and N·m); '' when valid."""
+        q = np.asarray(q, dtype=float).reshape(-1)
+        reasons = []
+        for j in range(self.n):
+            if not (self.q_min[j] - 1e-12 <= q[j] <= self.q_max[j] + 1e-12):
+                reasons.append(
+                    f"joint {j + 1} at {np.rad2deg(q[j]):.3f} deg is outside "
+                    f"[{np.rad2deg(self.q_min[j]):.3f}, {np.rad2deg(self.q_max[j]):.3f}] deg"
+                )
+        tau = self.arm.static_torques(q)
+        for j in range(self.n):
+            if abs(tau[j]) > self.tau_max[j]:
+                reasons.append(
+                    f"joint {j + 1} needs {abs(tau[j]):.2f} N·m to hold, over its limit "
+                    f"{self.tau_max[j]:.2f} N·m by {abs(tau[j]) - self.tau_max[j]:.2f} N·m"
+                )
+        if self.obstacles:
+            pts = self.arm.joint_positions(q)
+            for i in range(self.n):
+                for k, ob in enumerate(self.obstacles):
+                    d = float(ob.segment_distance(pts[i], pts[i + 1])) - self.link_radius_m
+                    if d <= 0:
+                        reasons.append(f"link {i + 1} touches obstacle {k + 1} ({ob.kind}), depth {-d:.4f} m")
+        return "; ".join(reasons)
+
+    def motion_valid(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+        """Is the straight joint-space motion qa -> qb valid at ``motion_resolution_rad``? (..., n) -> (...).
+
+        Both ends and intermediate points no more than the resolution apart (inf-norm)
+        are checked. In a batch, every motion is sampled as finely as the longest one.
+        """
+        qa, qb = np.broadcast_arrays(np.asarray(qa, dtype=float), np.asarray(qb, dtype=float))
+        if qa.size == 0:
+            return np.ones(qa.shape[:-1], dtype=bool)
+        steps = int(np.ceil(np.max(np.abs(qb - qa)) / self.motion_resolution_rad)) if qa.size else 0
+        steps = max(steps, 1)
+        ok = self.is_valid(qa) & self.is_valid(qb)
+        for k in range(1, steps):
+            t = k / steps
+            ok &= self.is_valid(qa + t * (qb - qa))
+        return ok
+
+    def path_valid(self, waypoints: np.ndarray) -> bool:
+        """Every segment of a (k, n) path is a valid motion."""
+        w = np.asarray(waypoints, dtype=float)
+        if len(w) == 1:
+            return bool(self.is_valid(w[0]))
+        return bool(np.all(self.motion_valid(w[:-1], w[1:])))
+
+    # ----------------------------------------------------------- objective
+
+    def static_cost_rate(self, q: np.ndarray) -> np.ndarray:
+        """c(q) = ||W tau_g(q)||^2 + length_weight, (N·m)^2; (..., n) -> (...)."""
+        tau = self.arm.static_torques(q) * self.torque_weight
+        return np.sum(tau * tau, axis=-1) + self.length_weight
+
+    def path_static_cost(self, waypoints: np.ndarray) -> float:
+        """The static objective of a polyline path, (N·m)^2·rad: the one ruler for every planner.
+
+        The trapezoid rule along joint-space arc length, sum over pieces of
+        0.5 (c(q_k) + c(q_k+1)) ||q_k+1 - q_k||, where every segment of the path is
+        cut into equal pieces of at most ``cost_step_rad`` so that the value does not
+        depend on how coarsely the planner placed its waypoints.
+        """
+        w = np.asarray(waypoints, dtype=float)
+        if w.ndim != 2 or w.shape[1] != self.n:
+            raise ValueError(f"waypoints must be (k, {self.n}), got {w.shape}")
+        if len(w) < 2:
+            return 0.0
+        return float(np.sum(self.segment_static_cost(w[:-1], w[1:])))
+
+    def segment_static_cost(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+        """Static objective of straight segments qa -> qb by the subdivided trapezoid rule; (..., n) -> (...)."""
+        qa, qb = np.broadcast_arrays(np.asarray(qa, dtype=float), np.asarray(qb, dtype=float))
+        length = np.linalg.norm(qb - qa, axis=-1)
+        pieces = np.maximum(np.ceil(length / self.cost_step_rad), 1).astype(int)
+        out = np.zeros(length.shape)
+        flat_p = pieces.reshape(-1)
+        for p in np.unique(flat_p):
+            sel = (pieces == p)
+            a, b = qa[sel], qb[sel]
+            t = np.linspace(0.0, 1.0, p + 1)
+            pts = a[:, None, :] + t[None, :, None] * (b - a)[:, None, :]
+            c = self.static_cost_rate(pts)
+            trap = (c[:, 0] + c[:, -1]) / 2 + c[:, 1:-1].sum(axis=1)
+            out[sel] = trap / p * length[sel]
+        return out
+
+    def segment_static_cost_exact(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+        """The exact integral of c(q) ds along straight segments qa -> qb; (..., n) -> (...).
+
+        With phi_j linear in the segment parameter, ||W tau||^2 is a sum of products of
+        cosines, integrated in closed form (DESIGN.md: "a closed form worth using").
+        """
+        qa, qb = np.broadcast_arrays(np.asarray(qa, dtype=float), np.asarray(qb, dtype=float))
+        length = np.linalg.norm(qb - qa, axis=-1)
+        a = np.cumsum(qa, axis=-1)  # phi_j at s = 0
+        b = np.cumsum(qb, axis=-1) - a  # change of phi_j over the segment
+        k = self.arm.gravity_coefficients()
+        n = self.n
+        w2 = self.torque_weight**2
+        # ||W tau||^2 = sum_i w_i^2 (sum_{j>=i} k_j cos phi_j)^2 = sum_{j,l} K_jl cos phi_j cos phi_l,
+        # K_jl = k_j k_l sum_{i <= min(j,l)} w_i^2.
+        cw = np.cumsum(w2)
+        total = np.zeros(length.shape)
+        for j in range(n):
+            for m in range(j, n):
+                K = k[j] * k[m] * cw[min(j, m)] * (1.0 if j == m else 2.0)
+                # cos x cos y = (cos(x - y) + cos(x + y)) / 2
+                total += K * 0.5 * (_mean_cos(a[..., j] - a[..., m], b[..., j] - b[..., m])
+                                    + _mean_cos(a[..., j] + a[..., m], b[..., j] + b[..., m]))
+        return (total + self.length_weight) * length
+
+    def path_static_cost_exact(self, waypoints: np.ndarray) -> float:
+        """Exact static objective of a polyline path (closed form per segment)."""
+        w = np.asarray(waypoints, dtype=float)
+        if len(w) < 2:
+            return 0.0
+        return float(np.sum(self.segment_static_cost_exact(w[:-1], w[1:])))
+
+    # ----------------------------------------------------------- description
+
+    def describe(self) -> str:
+        """A few human-readable lines (degrees at this edge)."""
+        deg = np.rad2deg
+        lines = [
+            f"{self.name}: {self.description}".rstrip(": "),
+            f"  arm: {self.n} links, lengths {list(self.arm.lengths)} m, masses {list(self.arm.masses)} kg, "
+            f"payload {self.arm.payload} kg, g = {self.arm.gravity} m/s^2",
+            f"  joint bounds: {np.round(deg(self.q_min), 3).tolist()} .. {np.round(deg(self.q_max), 3).tolist()} deg",
+            f"  torque limits: {self.tau_max.tolist()} N·m",
+            f"  start: {np.round(deg(self.start), 3).tolist()} deg   "
+            f"(static torques {np.round(self.arm.static_torques(self.start), 2).tolist()} N·m)",
+            f"  goal:  {np.round(deg(self.goal), 3).tolist()} deg   "
+            f"(static torques {np.round(self.arm.static_torques(self.goal), 2).tolist()} N·m)",
+            f"  duration T = {self.duration_s} s, torque weights {self.torque_weight.tolist()}, "
+            f"length weight {self.length_weight}",
+        ]
+        if self.qd_max is not None:
+            lines.append(f"  velocity limits: {self.qd_max.tolist()} rad/s")
+        if self.qdd_max is not None:
+            lines.append(f"  acceleration limits: {self.qdd_max.tolist()} rad/s^2")
+        for i, ob in enumerate(self.obstacles):
+            lines.append(f"  obstacle {i + 1}: {ob.to_dict()}")
+        if self.obstacles:
+            lines.append(f"  link radius: {self.link_radius_m} m")
+        straight = np.stack([self.start, self.goal])
+        lines.append(
+            f"  straight joint path: {'valid' if self.path_valid(straight) else 'INVALID'}, "
+            f"static cost {self.path_static_cost(straight):.4g} (N·m)^2·rad"
+        )
+        return "\n".join(lines)
+
+
+def _mean_cos(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """integral_0^1 cos(a + b s) ds = cos(a + b/2) sinc(b/2), stable at b = 0."""
+    return np.cos(a + b / 2) * np.sinc(b / (2 * np.pi))
+
