@@ -8,11 +8,11 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from planners.obstacles import Box, Circle, Floor  # noqa: E402
-from planners.problem import Problem  # noqa: E402
+from planners.obstacles import Box, Circle, Floor
+from planners.problem import Problem
 
 
 def draw_world(ax: plt.Axes, problem: Problem) -> None:

@@ -58,8 +58,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "joint_max_deg": Field("list", True, doc="upper joint bounds, deg (n)"),
         "torque_max_Nm": Field("list", True, positive=True, doc="joint torque limits, N·m (n)"),
         "velocity_max_radps": Field("list", positive=True, doc="joint speed limits, rad/s (n), optional"),
-        "acceleration_max_radps2": Field("list", positive=True, doc="joint acceleration limits, rad/s^2 (n), optional"),
-        "motion_resolution_deg": Field("float", positive=True, doc="validity check step along motions, deg (default 1)"),
+        "acceleration_max_radps2": Field("list", positive=True,
+                                         doc="joint acceleration limits, rad/s^2 (n), optional"),
+        "motion_resolution_deg": Field("float", positive=True, doc="validity check step along motions, deg (def. 1)"),
     },
     "task": {
         "start_deg": Field("list", True, doc="start configuration, deg (n)"),

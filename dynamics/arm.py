@@ -156,7 +156,7 @@ class PlanarArm:
         phi = self.absolute_angles(q)
         L = np.asarray(self.lengths)
         seg = np.stack([L * np.cos(phi), L * np.sin(phi)], axis=-1)  # (..., n, 2)
-        zeros = np.zeros(seg.shape[:-2] + (1, 2))
+        zeros = np.zeros((*seg.shape[:-2], 1, 2))
         return np.concatenate([zeros, np.cumsum(seg, axis=-2)], axis=-2)
 
     def tip(self, q: np.ndarray) -> np.ndarray:

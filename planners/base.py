@@ -18,7 +18,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import Enum, StrEnum
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
@@ -42,7 +42,7 @@ class PlannerOptionError(PlannerError, ValueError):
     pass
 
 
-class PlanStatus(str, Enum):
+class PlanStatus(StrEnum):
     """Outcome of a planning call (string values, as written to tables)."""
 
     EXACT = "exact"
@@ -51,9 +51,6 @@ class PlanStatus(str, Enum):
     TIMEOUT = "timeout"
     INVALID_START = "invalid_start"
     INVALID_GOAL = "invalid_goal"
-
-    def __str__(self) -> str:
-        return self.value
 
     @property
     def solved(self) -> bool:
