@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from dynamics._kernels import static_torques_kernel
+
 
 def rnea(
     lengths: Sequence[float],
@@ -178,10 +180,11 @@ class PlanarArm:
         Uses the closed form tau_i = sum_{j>=i} k_j cos(phi_j) (see
         :meth:`gravity_coefficients`), which equals the RNEA at rest (tested).
         """
-        q = np.asarray(q, dtype=float)
+        q = np.ascontiguousarray(q, dtype=float)
         self._check_shape(q)
-        terms = self._k * np.cos(self.absolute_angles(q))  # (..., n)
-        return np.flip(np.cumsum(np.flip(terms, axis=-1), axis=-1), axis=-1)
+        flat = q.reshape(-1, self.n)
+        out = static_torques_kernel(flat, self._k, np.empty_like(flat))
+        return out.reshape(q.shape)
 
     gravity_torques = static_torques
 

@@ -1,0 +1,90 @@
+"""``liftbench perf dynamics``: configurations per second of the batched dynamics against Pinocchio.
+
+Pinocchio (``pip install pin``, part of the test extra) is the reference a user would otherwise
+pick; it is called per configuration from Python, as a user would loop over a batch.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from benchmarks.scenarios import load_scenario
+from dynamics.arm import PlanarArm
+
+
+def _rate(fn: Callable[[], object], count: int, min_time_s: float = 0.2) -> float:
+    """Configurations per second of ``fn`` (which handles ``count`` configurations), best of repeats."""
+    best = np.inf
+    total = 0.0
+    reps = 0
+    while total < min_time_s or reps < 3:
+        t0 = time.perf_counter()
+        fn()
+        dt = time.perf_counter() - t0
+        best = min(best, dt)
+        total += dt
+        reps += 1
+    return count / best
+
+
+def pinocchio_model(arm: PlanarArm):
+    import pinocchio as pin
+
+    model = pin.Model()
+    parent = 0
+    for i, (L, m) in enumerate(zip(arm.lengths, arm.masses, strict=True)):
+        offset = 0.0 if i == 0 else arm.lengths[i - 1]
+        parent = model.addJoint(parent, pin.JointModelRZ(), pin.SE3(np.eye(3), np.array([offset, 0, 0])), f"j{i}")
+        inertia = pin.Inertia(m, np.array([L / 2, 0, 0]), np.diag([0, m * L**2 / 12, m * L**2 / 12]))
+        if i == arm.n - 1 and arm.payload > 0:
+            inertia = inertia + pin.Inertia(arm.payload, np.array([L, 0, 0]), np.zeros((3, 3)))
+        model.appendBodyToJoint(parent, inertia, pin.SE3.Identity())
+    model.gravity.linear = np.array([0.0, -arm.gravity, 0.0])
+    return model
+
+
+def perf_dynamics(quick: bool = False) -> list[dict]:
+    """Rows: (what, batch, ours configs/s, pinocchio configs/s, ratio)."""
+    arm = load_scenario("thesis-lift").arm
+    rng = np.random.default_rng(0)
+    try:
+        import pinocchio as pin
+    except ImportError:
+        pin = None
+    rows = []
+    sizes = [10**3, 10**4] if quick else [10**3, 10**4, 10**5, 10**6]
+    ref_n = 2000 if quick else 20000
+    qr, vr, ar = (rng.uniform(-np.pi, np.pi, (ref_n, arm.n)) for _ in range(3))
+    ref_static = ref_rnea = float("nan")
+    if pin is not None:
+        model = pinocchio_model(arm)
+        data = model.createData()
+
+        def loop_gravity():
+            for k in range(ref_n):
+                pin.computeGeneralizedGravity(model, data, qr[k])
+
+        def loop_rnea():
+            for k in range(ref_n):
+                pin.rnea(model, data, qr[k], vr[k], ar[k])
+
+        ref_static = _rate(loop_gravity, ref_n)
+        ref_rnea = _rate(loop_rnea, ref_n)
+    for size in sizes:
+        q, qd, qdd = (rng.uniform(-np.pi, np.pi, (size, arm.n)) for _ in range(3))
+        ours_static = _rate(lambda q=q: arm.static_torques(q), size)
+        ours_rnea = _rate(lambda q=q, qd=qd, qdd=qdd: arm.inverse_dynamics(q, qd, qdd), size)
+        rows.append(dict(section="dynamics", case="static_torques", size=size, ours_per_s=ours_static,
+                         reference="pinocchio computeGeneralizedGravity loop", reference_per_s=ref_static,
+                         ratio=ours_static / ref_static))
+        rows.append(dict(section="dynamics", case="inverse_dynamics", size=size, ours_per_s=ours_rnea,
+                         reference="pinocchio rnea loop", reference_per_s=ref_rnea, ratio=ours_rnea / ref_rnea))
+    return rows
+
+
+if __name__ == "__main__":
+    for r in perf_dynamics():
+        print(r)
