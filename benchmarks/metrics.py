@@ -2,27 +2,230 @@
 
 ``METRICS`` is the single declaration of the evaluator's output (name -> dtype, unit,
 meaning); the runner's table schema and the README's column list are built from it.
+:func:`evaluate` computes them, the same way for every planner (STYLE.md habit 4: a
+planner's own cost is never the compared number). See :func:`evaluate` for which path
+(delivered, raw, executed) each metric reads.
 """
 
 from __future__ import annotations
 
+import json
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from dynamics.paths import JointPath
+from dynamics.timing import minimum_jerk_samples, toppra_trajectory
+from planners.smoothing import fit_smooth_path, resample_polyline, smoothed_curve
+
+if TYPE_CHECKING:
+    from planners.base import Plan
+    from planners.problem import Problem
+
 # name -> (dtype, unit, description). dtype is a pandas dtype string; "str" columns hold
 # JSON lists (one value per joint).
 METRICS: dict[str, tuple[str, str, str]] = {
-    "valid": ("boolean", "", "dense path inside bounds, collision-free and within static torque limits"),
+    "valid": ("boolean", "", "delivered path (densely, every chord) inside bounds, collision-free and within "
+                             "static torque limits"),
     "static_cost": ("float64", "(N·m)^2·rad",
-                    "static objective of the raw path, problem.path_static_cost (subdivided trapezoid)"),
-    "static_cost_smoothed": ("float64", "(N·m)^2·rad", "static objective after the B-spline fit"),
+                    "static objective of the raw path (before smoothing; trajectory planners: their dense "
+                    "samples), problem.path_static_cost (subdivided trapezoid)"),
+    "static_cost_smoothed": ("float64", "(N·m)^2·rad",
+                             "static objective of the executed path: the planner's or the evaluator's checked "
+                             "B-spline fit (kept_raw: a C2 spline through the raw path)"),
     "dynamic_cost_N2m2s": ("float64", "(N·m)^2·s",
-                           "integral of tau^T tau dt under the fixed-T law (trajectory planners: their own)"),
-    "peak_static_torque_Nm": ("str", "N·m", "per joint, max |static torque| along the path (JSON list)"),
+                           "integral of tau^T tau dt, fixed-T minimum-jerk law along the executed path "
+                           "(trajectory planners: their own trajectory)"),
+    "peak_static_torque_Nm": ("str", "N·m", "per joint, max |static torque| along the delivered path (JSON list)"),
     "peak_dynamic_torque_Nm": ("str", "N·m", "per joint, max |tau| along the fixed-T trajectory (JSON list)"),
-    "static_torque_margin": ("float64", "", "min over path and joints of 1 - |tau_static_j| / tau_max_j"),
+    "static_torque_margin": ("float64", "", "min over delivered path and joints of 1 - |tau_static_j| / tau_max_j"),
     "dynamic_torque_margin": ("float64", "", "min over the fixed-T trajectory of 1 - |tau_j| / tau_max_j"),
-    "toppra_duration_s": ("float64", "s", "time-optimal duration of the smoothed path under the limits"),
-    "joint_path_length_rad": ("float64", "rad", "joint-space arc length of the path"),
-    "tip_path_length_m": ("float64", "m", "end-effector path length"),
+    "toppra_duration_s": ("float64", "s", "time-optimal (TOPP-RA) duration of the executed path under the "
+                                          "velocity, acceleration and torque limits (nan: infeasible)"),
+    "joint_path_length_rad": ("float64", "rad", "joint-space arc length of the delivered path"),
+    "tip_path_length_m": ("float64", "m", "end-effector path length along the delivered path"),
     "jerk_integral_rad2ps5": ("float64", "rad^2/s^5", "integral of ||dddq||^2 dt under the fixed-T law"),
-    "min_clearance_m": ("float64", "m", "smallest arm-obstacle distance along the path (inf: no obstacles)"),
+    "min_clearance_m": ("float64", "m", "smallest arm-obstacle distance along the delivered path (inf: no "
+                                        "obstacles)"),
     "optimality_gap": ("float64", "", "static_cost / best known static cost for the problem - 1 (runner)"),
 }
+
+
+# ====================================================================== the evaluator
+
+#: B-spline settings the evaluator uses for plans that were not smoothed by their planner.
+EVAL_SMOOTH: dict[str, int] = {"control_points": 12, "order": 4, "max_refits": 3}
+#: samples of the fixed-T law (evenly spaced in time).
+FIXED_SAMPLES = 801
+
+
+def evaluate(
+    problem: Problem,
+    plan: Plan,
+    *,
+    smooth: dict[str, int] | None = None,
+    fixed_samples: int = FIXED_SAMPLES,
+    toppra: bool = True,
+) -> dict[str, Any]:
+    """Score one plan; the same function for every planner.
+
+    Args:
+        problem: the problem the plan solves.
+        plan: any :class:`planners.base.Plan`.
+        smooth: B-spline settings for plans their planner did not smooth (default
+            :data:`EVAL_SMOOTH`).
+        fixed_samples: samples of the fixed-T law.
+        toppra: compute ``toppra_duration_s`` (the slowest metric, ~0.2-0.6 s).
+
+    Returns:
+        a dict with exactly the keys of :data:`METRICS`, in that order. ``optimality_gap`` is
+        nan (the runner fills it in). A plan that is not solved, or has neither waypoints nor
+        a trajectory, gives ``valid = False`` and nan everywhere (per-joint lists of nulls).
+
+    Which path each metric reads:
+
+    - the *delivered path*: ``plan.waypoints`` (after the planner's own smoothing, if any),
+      or the samples ``plan.trajectory.q`` of a trajectory planner. ``valid``,
+      ``joint_path_length_rad``, ``tip_path_length_m``, ``min_clearance_m``,
+      ``peak_static_torque_Nm`` and ``static_torque_margin`` are measured on it, densified so
+      that no two points are more than ``min(cost_step_rad, motion_resolution_rad)`` apart
+      (``valid`` is ``problem.path_valid``, which also checks every chord).
+    - the *raw path*: ``stats["raw_waypoints"]`` when the planner smoothed, else the delivered
+      path. ``static_cost`` = ``problem.path_static_cost(raw path)`` (the planner's objective).
+    - the *executed path*: a trajectory planner's own trajectory; otherwise the planner's
+      B-spline, or the evaluator's own checked B-spline fit of the raw path
+      (:func:`planners.smoothing.fit_smooth_path` with ``smooth``); when no fit is valid
+      (kept_raw), a C2 cubic spline through the raw path resampled densely in arc length
+      (it follows the polyline, corners and all). ``static_cost_smoothed`` is its static cost,
+      ``dynamic_cost_N2m2s``, ``peak_dynamic_torque_Nm``, ``dynamic_torque_margin`` and
+      ``jerk_integral_rad2ps5`` come from the quintic minimum-jerk law of duration
+      ``problem.duration_s`` along it (:func:`dynamics.timing.minimum_jerk_samples`, analytic
+      jerk) or from the planner's trajectory (tau recomputed with ``arm.inverse_dynamics``,
+      jerk by finite differences of qdd), and ``toppra_duration_s`` from
+      :func:`dynamics.timing.toppra_trajectory` under the problem's velocity, acceleration and
+      torque limits (nan when infeasible).
+
+    Integrals over time use the trapezoid rule on the samples.
+    """
+    out = _empty(problem.n)
+    traj = plan.trajectory
+    if not plan.status.solved or (plan.waypoints is None and traj is None):
+        return out
+    if traj is not None:
+        delivered = np.asarray(traj.q, dtype=float)
+    else:
+        delivered = np.asarray(plan.waypoints, dtype=float)
+    if delivered.ndim != 2 or delivered.shape[1] != problem.n or len(delivered) < 1:
+        raise ValueError(f"plan path must be (k, {problem.n}), got {delivered.shape}")
+    raw = plan.stats.get("raw_waypoints")
+    raw = delivered if raw is None or traj is not None else np.asarray(raw, dtype=float)
+
+    # ---- geometry of the delivered path
+    step = min(problem.cost_step_rad, problem.motion_resolution_rad)
+    dense = densify(delivered, step)
+    out["valid"] = bool(problem.path_valid(delivered))
+    out["static_cost"] = problem.path_static_cost(raw) if len(raw) > 1 else 0.0
+    out["joint_path_length_rad"] = float(np.sum(np.linalg.norm(np.diff(delivered, axis=0), axis=1)))
+    tip = problem.arm.tip(dense)
+    out["tip_path_length_m"] = float(np.sum(np.linalg.norm(np.diff(tip, axis=0), axis=1)))
+    out["min_clearance_m"] = float(np.min(problem.clearance(dense))) if problem.obstacles else float("inf")
+    tau_s = np.abs(problem.arm.static_torques(dense))
+    out["peak_static_torque_Nm"] = _json_list(tau_s.max(axis=0))
+    out["static_torque_margin"] = float(np.min(1.0 - tau_s / problem.tau_max))
+
+    # ---- dynamics along the executed path
+    arm, T = problem.arm, problem.duration_s
+    exec_path = None
+    if traj is not None:
+        t, q, qd, qdd = (np.asarray(getattr(traj, k), dtype=float) for k in ("times", "q", "qd", "qdd"))
+        t, q, qd, qdd = _unique_times(t, q, qd, qdd)
+        tau = arm.inverse_dynamics(q, qd, qdd)
+        jerk = np.gradient(qdd, t, axis=0) if len(t) > 2 else np.zeros_like(qdd)
+        out["static_cost_smoothed"] = out["static_cost"]
+        _dynamic_metrics(out, problem, t, tau, jerk)
+        if len(t) > 1 and np.linalg.norm(q[-1] - q[0]) + out["joint_path_length_rad"] > 0:
+            m = max(50, min(2000, int(np.ceil(out["joint_path_length_rad"] / step)) + 1))
+            try:
+                exec_path = JointPath.from_waypoints(resample_polyline(q, m), "cubic")
+            except ValueError:
+                exec_path = None
+    else:
+        exec_path = _executed_path(problem, plan, raw, smooth or EVAL_SMOOTH, step)
+        if exec_path is None:  # a path of one point, or all points equal: no motion
+            out["static_cost_smoothed"] = 0.0
+            return out
+        samples = exec_path.sample_by_arc_length(max(2, int(np.ceil(exec_path.length / step)) + 1))[1]
+        out["static_cost_smoothed"] = problem.path_static_cost(samples)
+        try:
+            t, q, qd, qdd, qddd = minimum_jerk_samples(exec_path, T, fixed_samples)
+        except ValueError:
+            pass  # a cusp: the fixed-T law is undefined, leave nan
+        else:
+            _dynamic_metrics(out, problem, t, arm.inverse_dynamics(q, qd, qdd), qddd)
+
+    if toppra and exec_path is not None and exec_path.length > 0:
+        res = toppra_trajectory(arm, exec_path, problem.qd_max, problem.qdd_max, problem.tau_max, samples=2)
+        out["toppra_duration_s"] = res.duration_s if res.ok else float("nan")
+    return out
+
+
+def densify(waypoints: np.ndarray, step: float) -> np.ndarray:
+    """The polyline through (k, n) waypoints with every segment cut into pieces of at most ``step``
+    (2-norm, rad); waypoints are kept. (m, n)."""
+    w = np.asarray(waypoints, dtype=float)
+    if len(w) < 2:
+        return w.copy()
+    seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    pieces = np.maximum(np.ceil(seg / step), 1).astype(int)
+    parts = [w[:1]]
+    for a, b, p in zip(w[:-1], w[1:], pieces, strict=True):
+        r = np.arange(1, p + 1)[:, None] / p
+        parts.append(a + r * (b - a))
+    return np.concatenate(parts)
+
+
+def _executed_path(problem: Problem, plan: Plan, raw: np.ndarray, smooth: dict[str, int],
+                   step: float) -> JointPath | None:
+    curve = smoothed_curve(plan)
+    if curve is None:
+        distinct = raw[np.concatenate([[True], np.linalg.norm(np.diff(raw, axis=0), axis=1) > 0])]
+        if len(distinct) < 2:
+            return None
+        res = fit_smooth_path(problem, distinct, **smooth)
+        curve = res.curve
+        if curve is None:  # kept_raw: the raw polyline, made C2
+            length = float(np.sum(np.linalg.norm(np.diff(distinct, axis=0), axis=1)))
+            m = max(len(distinct), min(4000, int(np.ceil(length / step)) + 1))
+            return JointPath.from_waypoints(resample_polyline(distinct, m), "cubic")
+    return JointPath(curve)
+
+
+def _dynamic_metrics(out: dict[str, Any], problem: Problem, t: np.ndarray, tau: np.ndarray,
+                     jerk: np.ndarray) -> None:
+    if len(t) < 2:
+        return
+    out["dynamic_cost_N2m2s"] = float(np.trapezoid(np.sum(tau * tau, axis=1), t))
+    out["peak_dynamic_torque_Nm"] = _json_list(np.abs(tau).max(axis=0))
+    out["dynamic_torque_margin"] = float(np.min(1.0 - np.abs(tau) / problem.tau_max))
+    out["jerk_integral_rad2ps5"] = float(np.trapezoid(np.sum(jerk * jerk, axis=1), t))
+
+
+def _unique_times(t: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    keep = np.concatenate([[True], np.diff(t) > 0])
+    return (t[keep], *(a[keep] for a in arrays))
+
+
+def _json_list(values: np.ndarray) -> str:
+    return json.dumps([float(v) if np.isfinite(v) else None for v in np.asarray(values, dtype=float)])
+
+
+def _empty(n: int) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name, (dtype, _, _) in METRICS.items():
+        if dtype == "boolean":
+            out[name] = False
+        elif dtype == "str":
+            out[name] = json.dumps([None] * n)
+        else:
+            out[name] = float("nan")
+    return out

@@ -1,0 +1,204 @@
+"""The evaluator against hand-computable cases, and its contract (keys, failures, validity)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from benchmarks.metrics import METRICS, evaluate
+from benchmarks.scenarios import load_scenario
+from dynamics import PlanarArm, Trajectory
+from planners.base import Budget, Plan, PlanStatus, UnknownPlannerError, get_planner
+from planners.obstacles import Circle
+from planners.problem import Problem
+from planners.smoothing import smooth_plan
+
+L, m, M = 0.5, 2.0, 1.0  # one link: length m, mass kg, payload kg
+A, B = -np.pi / 2, np.pi / 3  # rotate from hanging down to 60 deg up
+
+
+def one_link(gravity: float = 9.81, **kw) -> Problem:
+    arm = PlanarArm([L], [m], payload=M, gravity=gravity)
+    args = dict(arm=arm, q_min=[-np.pi], q_max=[np.pi], tau_max=[100.0], start=[A], goal=[B],
+                qd_max=[2.0], qdd_max=[8.0], duration_s=2.0)
+    args.update(kw)
+    return Problem(**args)
+
+
+def k_static(g: float = 9.81) -> float:
+    return g * (m * L / 2 + M * L)  # tau = k cos q
+
+
+def inertia() -> float:
+    return m * L**2 / 3 + M * L**2  # about the joint
+
+
+def F(q):  # antiderivative of cos^2
+    return q / 2 + np.sin(2 * q) / 4
+
+
+def line_plan(a=A, b=B, k=2) -> Plan:
+    return Plan(PlanStatus.EXACT, "hand", np.linspace([a], [b], k))
+
+
+def test_keys_are_exactly_metrics_and_types():
+    out = evaluate(one_link(), line_plan())
+    assert list(out) == list(METRICS)
+    for name, (dtype, _, _) in METRICS.items():
+        if dtype == "str":
+            assert len(json.loads(out[name])) == 1
+        elif dtype == "boolean":
+            assert isinstance(out[name], bool)
+        else:
+            assert isinstance(out[name], float)
+    assert np.isnan(out["optimality_gap"])
+
+
+@pytest.mark.parametrize("status", [PlanStatus.FAILED, PlanStatus.TIMEOUT, PlanStatus.INVALID_GOAL])
+def test_failed_plan_gives_nans_not_an_error(status):
+    pb = load_scenario("thesis-lift")
+    out = evaluate(pb, Plan(status, "x", message="nothing found"))
+    assert list(out) == list(METRICS)
+    assert out["valid"] is False
+    assert all(np.isnan(v) for k, v in out.items() if METRICS[k][0] == "float64")
+    assert json.loads(out["peak_static_torque_Nm"]) == [None, None, None]
+    # a failed plan that still carries waypoints is not scored either
+    assert evaluate(pb, Plan(PlanStatus.FAILED, "x", np.stack([pb.start, pb.goal])))["valid"] is False
+
+
+def test_one_link_static_cost_and_geometry_closed_form():
+    pb = one_link(cost_step_rad=np.deg2rad(0.05))
+    out = evaluate(pb, line_plan(k=7))
+    k = k_static()
+    exact = k**2 * (F(B) - F(A))  # integral of (k cos q)^2 dq
+    assert out["static_cost"] == pytest.approx(exact, rel=1e-6)
+    assert out["static_cost_smoothed"] == pytest.approx(exact, rel=1e-6)  # the fit of a line is the line
+    assert out["joint_path_length_rad"] == pytest.approx(B - A, rel=1e-12)
+    assert out["tip_path_length_m"] == pytest.approx(L * (B - A), rel=1e-6)  # an arc of radius L
+    assert json.loads(out["peak_static_torque_Nm"])[0] == pytest.approx(k, rel=1e-9)  # at q = 0
+    assert out["static_torque_margin"] == pytest.approx(1 - k / 100.0, rel=1e-9)
+    assert out["valid"] is True
+    assert out["min_clearance_m"] == np.inf
+
+
+def test_constant_velocity_rotation_dynamic_cost_closed_form():
+    """A trajectory plan rotating at constant speed w: tau = k cos(q), integral dt = k^2 [F] / w."""
+    pb = one_link()
+    w = 0.8
+    T = (B - A) / w
+    t = np.linspace(0.0, T, 4001)
+    q = (A + w * t)[:, None]
+    qd = np.full_like(q, w)
+    qdd = np.zeros_like(q)
+    traj = Trajectory(t, q, qd, qdd, pb.arm.inverse_dynamics(q, qd, qdd))
+    out = evaluate(pb, Plan(PlanStatus.EXACT, "traj", q[::400], trajectory=traj))
+    k = k_static()
+    assert out["dynamic_cost_N2m2s"] == pytest.approx(k**2 * (F(B) - F(A)) / w, rel=1e-6)
+    assert out["static_cost"] == pytest.approx(k**2 * (F(B) - F(A)), rel=1e-5)  # the dense path
+    assert out["static_cost_smoothed"] == out["static_cost"]
+    assert json.loads(out["peak_dynamic_torque_Nm"])[0] == pytest.approx(k, rel=1e-6)
+    assert out["dynamic_torque_margin"] == pytest.approx(1 - k / 100.0, rel=1e-6)
+    assert out["jerk_integral_rad2ps5"] == pytest.approx(0.0, abs=1e-12)
+    # the time-optimal duration of the same path under |qd| <= 2, |qdd| <= 8 (torque far from binding)
+    assert out["toppra_duration_s"] == pytest.approx((B - A) / 2.0 + 2.0 / 8.0, rel=3e-3)
+
+
+def test_fixed_T_law_dynamic_cost_and_jerk_closed_form_without_gravity():
+    """No gravity: tau = I qdd with q = A + (B - A) sigma(t/T), so integral tau^2 dt =
+    I^2 (B - A)^2 / T^3 * integral sigma''^2 = 120/7, jerk integral = (B - A)^2 / T^5 * 720."""
+    T = 1.3
+    pb = one_link(gravity=0.0, duration_s=T)
+    out = evaluate(pb, line_plan(k=5))
+    d, inert = B - A, inertia()
+    assert out["static_cost"] == 0.0
+    assert out["dynamic_cost_N2m2s"] == pytest.approx(inert**2 * d**2 * 120 / 7 / T**3, rel=1e-5)
+    # trapezoid rule on 801 samples: error h^2/12 [f'] = 7200 / 800^2 of 720, 1.6e-5 relative
+    assert out["jerk_integral_rad2ps5"] == pytest.approx(d**2 * 720 / T**5, rel=3e-5)
+    peak = inert * d / T**2 * 10 / np.sqrt(3)  # max sigma'' = 10/sqrt(3) at r = (3 - sqrt 3)/6
+    assert json.loads(out["peak_dynamic_torque_Nm"])[0] == pytest.approx(peak, rel=1e-5)
+    assert out["toppra_duration_s"] == pytest.approx(d / 2.0 + 2.0 / 8.0, rel=3e-3)
+
+
+def test_fixed_T_law_dynamic_cost_with_gravity_matches_quadrature():
+    T = 2.0
+    pb = one_link(duration_s=T)
+    out = evaluate(pb, line_plan())
+    d, inert, k = B - A, inertia(), k_static()
+
+    def tau(t):
+        r = t / T
+        q = A + d * (10 * r**3 - 15 * r**4 + 6 * r**5)
+        qdd = d / T**2 * (60 * r - 180 * r**2 + 120 * r**3)
+        return inert * qdd + k * np.cos(q)
+
+    exact = quad(lambda t: tau(t) ** 2, 0, T, epsabs=1e-12, epsrel=1e-12)[0]
+    assert out["dynamic_cost_N2m2s"] == pytest.approx(exact, rel=1e-5)
+
+
+def test_path_through_an_obstacle_is_invalid():
+    # a disc in the way of the link sweeping from -90 deg to +60 deg, radius 0.05 m at 0.3 m, 0 deg
+    pb = one_link(obstacles=(Circle(center_m=(0.3, 0.0), radius_m=0.05),))
+    out = evaluate(pb, line_plan())
+    assert out["valid"] is False
+    assert out["min_clearance_m"] < 0
+    # the same disc mirrored to the left, outside the link's sweep, leaves the path valid
+    pb2 = one_link(obstacles=(Circle(center_m=(-0.3, 0.0), radius_m=0.05),))
+    out2 = evaluate(pb2, line_plan())
+    assert out2["valid"] is True
+    assert out2["min_clearance_m"] == pytest.approx(np.hypot(0.3, 0.0) - 0.05, rel=1e-6)
+
+
+def test_statically_infeasible_path_is_invalid_and_toppra_nan():
+    pb = load_scenario("heavy-lift")
+    out = evaluate(pb, Plan(PlanStatus.EXACT, "line", np.stack([pb.start, pb.goal])))
+    assert out["valid"] is False
+    assert out["static_torque_margin"] < 0
+    assert np.isnan(out["toppra_duration_s"])
+
+
+def test_smoothed_plan_is_scored_on_raw_and_smoothed_paths():
+    pb = load_scenario("thesis-lift")
+    raw = np.linspace(pb.start, pb.goal, 30) + np.sin(np.linspace(0, np.pi, 30))[:, None] * [0, 0.5, -0.5]
+    assert pb.path_valid(raw)
+    plan = Plan(PlanStatus.EXACT, "hand", raw, cost=pb.path_static_cost(raw))
+    sm = smooth_plan(pb, plan, control_points=8, order=4)
+    assert sm.stats["smoothing"] == "applied"
+    out, out_raw = evaluate(pb, sm), evaluate(pb, plan)
+    assert out["static_cost"] == pytest.approx(plan.cost, rel=1e-12)
+    assert out["static_cost_smoothed"] == pytest.approx(sm.stats["smoothed_cost"], rel=1e-3)
+    # the evaluator's own fit of the raw plan (12 control points) is a different, also valid, curve
+    assert out_raw["static_cost"] == out["static_cost"]
+    assert out_raw["valid"] and out["valid"]
+    # the delivered path of the smoothed plan is the dense curve: its length is the curve's
+    from dynamics.paths import JointPath
+    from planners.smoothing import smoothed_curve
+
+    curve = smoothed_curve(sm)
+    assert out["joint_path_length_rad"] == pytest.approx(JointPath(curve).length, rel=1e-5)
+
+
+def test_static_cost_of_a_dijkstra_plan_equals_its_reported_cost():
+    """dijkstra reports the lattice objective, one trapezoid per edge (planners/grid_planners.py);
+    the evaluator's ruler subdivides every edge into pieces of at most cost_step_rad. The two agree
+    to the trapezoid rule's error (here 6e-4 relative at the 5-degree default), and the evaluator's
+    figure is the closer one to the exact closed-form integral."""
+    try:
+        planner = get_planner("dijkstra")
+    except UnknownPlannerError as exc:
+        pytest.skip(f"dijkstra planner not available yet: {exc}")
+    pb = load_scenario("two-link")
+    plan = planner.plan(pb, Budget(time_limit_s=60))
+    assert plan.solved, plan.message
+    out = evaluate(pb, plan)
+    w = plan.waypoints
+    assert out["static_cost"] == pb.path_static_cost(w)
+    c = pb.static_cost_rate(w)
+    one_piece = float(np.sum(0.5 * (c[:-1] + c[1:]) * np.linalg.norm(np.diff(w, axis=0), axis=1)))
+    assert plan.cost == pytest.approx(one_piece, rel=1e-9)  # its reported cost is that sum exactly
+    assert out["static_cost"] == pytest.approx(plan.cost, rel=2e-3)
+    exact = pb.path_static_cost_exact(w)
+    assert abs(out["static_cost"] - exact) < abs(plan.cost - exact)
+    assert out["valid"] is True
