@@ -93,6 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_logging(verbose=args.verbose)
     mod, func = COMMANDS[args.command].split(":")
     try:
+        from benchmarks.suites import load_plugins
+
+        load_plugins()  # LIFTBENCH_PLUGINS: user modules that register planners
         handler = getattr(importlib.import_module(mod), func)
         return int(handler(args) or 0)
     except (LiftbenchError, PlannerError) as exc:
@@ -101,6 +104,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("liftbench: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `liftbench report DIR | head`
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":
