@@ -1,0 +1,555 @@
+"""The thesis's lattice planners: ``dijkstra``, ``astar`` and ``modified_dijkstra``.
+
+All three search the joint lattice of :mod:`planners.lattice` with the one compiled
+kernel of :mod:`planners.search_kernel`, minimising the static objective
+sum over edges of 0.5 (c(a) + c(b)) ||q_a - q_b||. The exact start and goal are not
+snapped: each is joined to its nearest valid lattice node by a straight segment whose
+validity is checked with ``problem.motion_valid`` and whose cost, the same trapezoid
+0.5 (c(q) + c(node)) ||q - node||, is part of the reported cost. So ``plan.cost`` is
+exactly the trapezoid sum over the returned polyline (one piece per segment), and
+``problem.path_static_cost(plan.waypoints)`` (the same rule with pieces of at most
+``cost_step_rad``) differs from it only by the trapezoid rule's error, at most
+sum over segments of (h^2 / 12) max|c''| h, with h the segment length.
+
+``dijkstra`` is exact on its lattice. ``astar`` adds an admissible, consistent
+heuristic (exhaustive Dijkstras on the lattice projected along each axis, see
+:func:`relaxation_heuristic`), so with weight 1 its cost is Dijkstra's. ``modified_dijkstra``
+is liftbench's reading of the thesis's modified Dijkstra (its chapter 4 is not in the
+seed): a coarse-to-fine corridor search, see :class:`ModifiedDijkstraPlanner`.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from planners.base import Budget, Plan, Planner, PlannerOptions, PlanStatus, register_planner
+from planners.lattice import (
+    CONNECTIVITIES,
+    Lattice,
+    LatticeTimeout,
+    abstract_bits,
+    build_lattice,
+    direction_steps,
+    mark_boxes,
+)
+from planners.problem import Problem
+from planners.search_kernel import SearchResult, StrideGraph, search
+
+HEURISTICS = ("projection", "zero")
+
+
+# ----------------------------------------------------------------------------- options
+
+
+@dataclass(frozen=True)
+class GridOptions(PlannerOptions):
+    """Options of every lattice planner.
+
+    Attributes:
+        resolution_deg: lattice spacing on every joint, degrees (> 0).
+        connectivity: "full" (all 3^n - 1 neighbours, 26 in 3-D) or "axis" (the 2n axis neighbours).
+    """
+
+    resolution_deg: float = 5.0
+    connectivity: str = "full"
+
+    def __post_init__(self) -> None:
+        r = self.resolution_deg
+        if isinstance(r, bool) or not isinstance(r, int | float) or not math.isfinite(r) or r <= 0:
+            raise ValueError(f"resolution_deg must be a positive number of degrees, got {r!r}")
+        if self.connectivity not in CONNECTIVITIES:
+            raise ValueError(f"connectivity must be one of {', '.join(CONNECTIVITIES)}, got {self.connectivity!r}")
+
+
+@dataclass(frozen=True)
+class AStarOptions(GridOptions):
+    """Options of ``astar``.
+
+    Attributes:
+        weight: key = g + weight * h; 1 is A* (optimal on the lattice), > 1 weighted A*
+            whose cost is at most weight x the optimum.
+        heuristic: "projection" (the lower-dimensional relaxation, see
+            `relaxation_heuristic` with `projection_blocks`) or "zero" (then A* is Dijkstra).
+    """
+
+    weight: float = 1.0
+    heuristic: str = "projection"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        w = self.weight
+        if isinstance(w, bool) or not isinstance(w, int | float) or not math.isfinite(w) or w < 1:
+            raise ValueError(f"weight must be a number >= 1, got {w!r}")
+        if self.heuristic not in HEURISTICS:
+            raise ValueError(f"heuristic must be one of {', '.join(HEURISTICS)}, got {self.heuristic!r}")
+
+
+@dataclass(frozen=True)
+class ModifiedDijkstraOptions(GridOptions):
+    """Options of ``modified_dijkstra``.
+
+    Attributes:
+        coarsen: the coarse lattice's spacing is coarsen x resolution_deg (integer >= 2).
+        corridor: initial half-width of the corridor around the coarse path, in fine cells (>= 1).
+        max_widenings: how many times the corridor may be doubled when the fine path
+            touches its wall (>= 0).
+    """
+
+    coarsen: int = 4
+    corridor: int = 2
+    max_widenings: int = 3
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name, lo in (("coarsen", 2), ("corridor", 1), ("max_widenings", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or v != int(v) or v < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+            object.__setattr__(self, name, int(v))
+
+
+# ----------------------------------------------------------------------------- shared pipeline
+
+
+class _Failure(Exception):
+    def __init__(self, status: PlanStatus, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+        self.message = message
+
+
+@dataclass
+class _Ends:
+    """The exact start and goal joined to lattice nodes."""
+
+    s0: int
+    g0: int
+    start_cost: float
+    goal_cost: float
+
+
+def _trapezoid(problem: Problem, qa: np.ndarray, qb: np.ndarray) -> float:
+    c = problem.static_cost_rate(np.stack([qa, qb]))
+    return float(0.5 * (c[0] + c[1]) * np.linalg.norm(qb - qa))
+
+
+def _connect(problem: Problem, lat: Lattice, deadline: float | None) -> _Ends:
+    """Nearest valid lattice nodes of start and goal, with checked straight connectors."""
+    out = []
+    for which in ("start", "goal"):
+        q = getattr(problem, which)
+        node = lat.nearest_valid(q, deadline=deadline)
+        if node < 0:
+            raise _Failure(PlanStatus.FAILED, f"no valid lattice node at {_res_deg(lat):g} deg to join the {which} to")
+        qn = lat.config(node)
+        if not bool(problem.motion_valid(q, qn)):
+            raise _Failure(
+                PlanStatus.FAILED,
+                f"the straight segment from the {which} to its nearest valid lattice node "
+                f"{np.round(np.rad2deg(qn), 3).tolist()} deg is not a valid motion"
+                + _segment_reason(problem, q, qn),
+            )
+        out.append((node, _trapezoid(problem, q, qn)))
+    return _Ends(out[0][0], out[1][0], out[0][1], out[1][1])
+
+
+def _segment_reason(problem: Problem, qa: np.ndarray, qb: np.ndarray) -> str:
+    steps = max(int(np.ceil(np.max(np.abs(qb - qa)) / problem.motion_resolution_rad)), 1)
+    for k in range(steps + 1):
+        q = qa + k / steps * (qb - qa)
+        r = problem.invalid_reason(q)
+        if r:
+            return f" ({r} at {np.round(np.rad2deg(q), 3).tolist()} deg)"
+    return ""
+
+
+def _res_deg(lat: Lattice) -> float:
+    return float(np.rad2deg(lat.resolution_rad))
+
+
+def _waypoints(problem: Problem, lat: Lattice, path: np.ndarray) -> np.ndarray:
+    pts = [problem.start[None, :], lat.config(path), problem.goal[None, :]]
+    w = np.concatenate(pts, axis=0)
+    keep = np.ones(len(w), dtype=bool)
+    if np.linalg.norm(w[1] - w[0]) < 1e-12:
+        keep[1] = False
+    if len(w) > 2 and np.linalg.norm(w[-1] - w[-2]) < 1e-12:
+        keep[-2] = False
+    return w[keep]
+
+
+def _lattice_stats(lat: Lattice) -> dict[str, Any]:
+    st = lat.stats
+    return {
+        "lattice_nodes": lat.n_nodes,
+        "lattice_shape": list(lat.shape),
+        "resolution_deg": _res_deg(lat),
+        "connectivity": lat.connectivity,
+        "nodes_evaluated": int(st.get("nodes_evaluated", 0)),
+        "valid_fraction": lat.valid_fraction(),
+        "edges_certified": int(st.get("edges_certified", 0)),
+        "edges_dense_checked": int(st.get("edges_dense_checked", 0)),
+        "edge_check": lat.edge_check,
+        "lattice_bytes": lat.nbytes(),
+    }
+
+
+def _search_stats(res: SearchResult) -> dict[str, Any]:
+    return {"expanded": res.expanded, "generated": res.generated, "reopened": res.reopened,
+            "search_bytes": res.search_bytes}
+
+
+def _status_of(res: SearchResult, what: str) -> tuple[PlanStatus, str]:
+    if res.found:
+        return PlanStatus.EXACT, ""
+    if res.status == "timeout":
+        return PlanStatus.TIMEOUT, f"time limit reached during the {what} after {res.expanded} expansions"
+    if res.status == "limit":
+        return PlanStatus.TIMEOUT, f"expansion limit reached during the {what} ({res.expanded} expansions)"
+    return PlanStatus.FAILED, (f"the goal is not reachable on the lattice: OPEN emptied after "
+                               f"{res.expanded} expansions")
+
+
+def _plan_from_search(problem: Problem, lat: Lattice, ends: _Ends, res: SearchResult,
+                      stats: dict[str, Any], what: str = "search") -> Plan:
+    status, msg = _status_of(res, what)
+    if status is not PlanStatus.EXACT:
+        return Plan(status=status, message=msg, stats=stats)
+    return Plan(status=PlanStatus.EXACT, waypoints=_waypoints(problem, lat, res.path),
+                cost=res.cost + ends.goal_cost, stats=stats)
+
+
+class _LatticePlanner(Planner):
+    exact_on_discretisation = True
+    needs_lattice = True
+
+    def _build(self, problem: Problem, resolution_deg: float, deadline: float) -> Lattice:
+        return build_lattice(problem, float(np.deg2rad(resolution_deg)), self.options.connectivity,
+                             deadline=deadline)
+
+    def solve(self, problem: Problem, budget: Budget) -> Plan:
+        t0 = time.perf_counter()
+        deadline = budget.deadline(t0)
+        try:
+            return self._solve(problem, budget, deadline)
+        except LatticeTimeout:
+            return Plan(status=PlanStatus.TIMEOUT, stats={"build_time_s": time.perf_counter() - t0},
+                        message=f"time limit ({budget.time_limit_s:g} s) reached while building the lattice")
+        except _Failure as f:
+            return Plan(status=f.status, message=f.message)
+
+    def _solve(self, problem: Problem, budget: Budget, deadline: float) -> Plan:
+        raise NotImplementedError
+
+
+def _run_search(lat: Lattice, ends: _Ends, budget: Budget, deadline: float, **kw: Any) -> SearchResult:
+    return search(lat.graph(), ends.s0, ends.g0, start_cost=ends.start_cost, deadline=deadline,
+                  max_expansions=budget.max_iterations, **kw)
+
+
+# ----------------------------------------------------------------------------- dijkstra
+
+
+@register_planner
+class DijkstraPlanner(_LatticePlanner):
+    """Dijkstra's search on the joint lattice (the thesis, sec. 2.2): OPEN / CLOSE lists, re-opening.
+
+    Exact on its lattice: the returned cost is the smallest trapezoid cost of any lattice
+    path between the start's and the goal's nearest valid nodes, plus the two connectors.
+    """
+
+    name = "dijkstra"
+    Options = GridOptions
+
+    def _solve(self, problem: Problem, budget: Budget, deadline: float) -> Plan:
+        o = self.options
+        lat = self._build(problem, o.resolution_deg, deadline)
+        ends = _connect(problem, lat, deadline)
+        res = _run_search(lat, ends, budget, deadline)
+        stats = {**_search_stats(res), **_lattice_stats(lat),
+                 "build_time_s": lat.stats["build_time_s"], "search_time_s": res.search_time_s}
+        return _plan_from_search(problem, lat, ends, res, stats)
+
+
+# ----------------------------------------------------------------------------- astar
+
+
+def block_abstraction(lat: Lattice, block: tuple[int, ...]) -> tuple[StrideGraph, tuple[int, ...]]:
+    """The lattice abstracted into blocks of ``block`` nodes per axis: a relaxation that never overestimates.
+
+    Fine node k maps to the abstract node k // block. The abstract node rate is the
+    minimum of c over the valid fine nodes of its block (abstract nodes with none have
+    no edges); the abstract lattice has the edge A -> B, step S = B - A in {-1, 0, 1}^n,
+    whenever a valid fine edge joins a node of A to a node of B, and its cost is the
+    usual trapezoid 0.5 (r(A) + r(B)) delta ||S||. Blocks of the whole axis length drop
+    that axis (a projection).
+
+    Every fine edge v -> u (step s) either stays inside one block or crosses to a block
+    at step S with S_a != 0 only where s_a != 0, so ||S|| <= ||s||; with r <= c at both
+    ends the abstract edge costs at most the fine one. See :func:`relaxation_heuristic`.
+    """
+    shape = np.asarray(lat.shape, dtype=np.int64)
+    blk = np.minimum(np.asarray(block, dtype=np.int64), shape)
+    if np.any(blk < 1):
+        raise ValueError(f"block sizes must be >= 1, got {block}")
+    ashape = tuple(int(x) for x in -(-shape // blk))
+    # abstract node rate: min over each block (padded with inf)
+    rv = np.where(lat.valid == 1, lat.rate, np.inf).reshape(lat.shape)
+    pad = [(0, int(a * b - m)) for a, b, m in zip(ashape, blk, shape, strict=True)]
+    rv = np.pad(rv, pad, constant_values=np.inf)
+    split = []
+    for a, b in zip(ashape, blk, strict=True):
+        split += [a, int(b)]
+    arate = rv.reshape(split).min(axis=tuple(range(1, 2 * lat.n, 2))).reshape(-1)
+    asteps = direction_steps(lat.n, lat.connectivity)
+    tmap = np.full(3 ** lat.n, -1, dtype=np.int64)
+    codes = (asteps + 1) @ (3 ** np.arange(lat.n - 1, -1, -1))
+    tmap[codes] = np.arange(len(asteps))
+    abits = np.zeros((arate.size, (len(asteps) + 7) // 8), np.uint8)
+    dropped = blk == shape
+    if np.all(dropped | (blk == 1)):
+        # a projection: the abstract step of a fine step is the step with the dropped axes
+        # zeroed, wherever the edge is, so OR the bits along the dropped axes and map them
+        axes = tuple(int(a) for a in np.flatnonzero(dropped & (shape > 1)))
+        fb = lat.edge_bits.reshape(*lat.shape, -1)
+        if axes:
+            fb = np.bitwise_or.reduce(fb, axis=axes, keepdims=True)
+        fb = fb.reshape(arate.size, -1)
+        ps = np.where(dropped, 0, lat.steps)
+        pcode = (ps + 1) @ (3 ** np.arange(lat.n - 1, -1, -1))
+        for d in range(len(lat.steps)):
+            e = tmap[pcode[d]]
+            if e < 0 or not np.any(ps[d]):
+                continue
+            on = (fb[:, d >> 3] >> np.uint8(d & 7)) & np.uint8(1)
+            abits[:, e >> 3] |= on << np.uint8(e & 7)
+    else:
+        abstract_bits(lat.edge_bits, lat.valid, shape, lat.steps, blk, np.asarray(ashape, dtype=np.int64),
+                      tmap, abits)
+    astrides = np.array([int(np.prod(ashape[i + 1:])) for i in range(lat.n)], dtype=np.int64)
+    # abstract nodes near the upper border may have neighbours outside: never set (no fine edge leads there)
+    graph = StrideGraph(np.where(np.isfinite(arate), arate, 0.0), abits, asteps @ astrides,
+                        np.linalg.norm(asteps, axis=1) * lat.resolution_rad)
+    return graph, ashape
+
+
+def relaxation_heuristic(lat: Lattice, goal: int, blocks: list[tuple[int, ...]],
+                         deadline: float | None = None) -> tuple[np.ndarray, dict]:
+    """An admissible and consistent A* heuristic: max over block abstractions of their exact cost-to-go.
+
+    For each block shape, :func:`block_abstraction` gives a relaxed lattice; one
+    exhaustive Dijkstra from the goal's block by the same kernel gives d(A), and
+    h(v) = max over the abstractions of d(block of v).
+
+    Proof of admissibility. Take a fine edge v -> u. Either both ends fall in one block,
+    or the abstraction has an edge between their blocks costing at most cost(v, u)
+    (see :func:`block_abstraction`). Either way d(A_v) <= cost(v, u) + d(A_u) by the
+    triangle inequality in the abstract graph: each d o A is consistent, and so is the
+    maximum; with h(goal) = 0, summing along any fine path to the goal (telescoping)
+    gives h(v) <= its cost, so h never overestimates. The inequality holds edge by edge
+    in floating point as well (a minimum, a sum and products by lengths that are
+    computed alike are all monotone), so A* with weight 1 returns Dijkstra's cost. A
+    node whose block cannot reach the goal's gets h = inf and is never opened: no fine
+    path from it exists either.
+
+    Returns:
+        h: (N,) float64; info: seconds and expansions spent.
+    """
+    t0 = time.perf_counter()
+    goal_c = lat.coords(goal)
+    h = None
+    expanded = 0
+    for block in blocks:
+        graph, ashape = block_abstraction(lat, block)
+        blk = np.minimum(np.asarray(block, dtype=np.int64), np.asarray(lat.shape))
+        agoal = int(np.ravel_multi_index(tuple(goal_c // blk), ashape))
+        res = search(graph, agoal, -1, deadline=deadline)
+        if res.status == "timeout":
+            raise LatticeTimeout
+        expanded += res.expanded
+        d = res.g.reshape(ashape)
+        for a, b in enumerate(blk):  # back to the fine lattice: repeat each block, crop the padding
+            d = np.repeat(d, int(b), axis=a)
+        d = d[tuple(slice(0, m) for m in lat.shape)]
+        h = np.ascontiguousarray(d) if h is None else np.maximum(h, d, out=h)
+    if h is None:
+        h = np.zeros(lat.shape)
+    return h.reshape(-1), {"heuristic_time_s": time.perf_counter() - t0, "heuristic_expanded": expanded}
+
+
+def projection_blocks(shape: tuple[int, ...]) -> list[tuple[int, ...]]:
+    """The default relaxations: for each axis, the lattice projected along it (block = that whole axis)."""
+    out = []
+    for a in range(len(shape)):
+        b = [1] * len(shape)
+        b[a] = int(shape[a])
+        out.append(tuple(b))
+    return out
+
+
+@register_planner
+class AStarPlanner(_LatticePlanner):
+    """A* on the joint lattice with an admissible, consistent projection heuristic; weight > 1: weighted A*.
+
+    With weight = 1 its cost equals ``dijkstra``'s on the same lattice; with weight w > 1
+    it is at most w times that. The heuristic (see `relaxation_heuristic` with `projection_blocks`) is the
+    max over axes of an exact Dijkstra on the lattice projected along that axis. The
+    obvious min(rate) x distance is zero on this arm (hanging straight down has no
+    gravity torque), so it would prune nothing.
+    """
+
+    name = "astar"
+    Options = AStarOptions
+
+    def _solve(self, problem: Problem, budget: Budget, deadline: float) -> Plan:
+        o = self.options
+        lat = self._build(problem, o.resolution_deg, deadline)
+        ends = _connect(problem, lat, deadline)
+        info: dict[str, Any] = {"heuristic": o.heuristic, "weight": float(o.weight)}
+        h = None
+        if o.heuristic == "projection":
+            h, hinfo = relaxation_heuristic(lat, ends.g0, projection_blocks(lat.shape), deadline)
+            info.update(hinfo)
+            info["h_start"] = float(h[ends.s0])
+        res = _run_search(lat, ends, budget, deadline, heuristic=h, weight=float(o.weight))
+        stats = {**_search_stats(res), **_lattice_stats(lat), **info,
+                 "build_time_s": lat.stats["build_time_s"],
+                 "search_time_s": res.search_time_s + info.get("heuristic_time_s", 0.0)}
+        return _plan_from_search(problem, lat, ends, res, stats)
+
+
+# ----------------------------------------------------------------------------- modified dijkstra
+
+
+def _raster(points: np.ndarray) -> np.ndarray:
+    """Lattice cells on the polyline through integer points ((k, n)), as unique (m, n) coordinates."""
+    cells = [points[:1]]
+    for a, b in itertools.pairwise(points):
+        m = int(np.max(np.abs(b - a)))
+        if m == 0:
+            continue
+        t = np.arange(1, 2 * m + 1) / (2 * m)  # half-cell steps: every crossed cell is hit
+        cells.append(np.rint(a + t[:, None] * (b - a)).astype(np.int64))
+    return np.unique(np.concatenate(cells, axis=0), axis=0)
+
+
+@register_planner
+class ModifiedDijkstraPlanner(_LatticePlanner):
+    """Coarse-to-fine corridor Dijkstra: liftbench's reading of the thesis's modified Dijkstra (ch. 4).
+
+    The thesis's chapter 4 is not available, only its aim (sec. 2.2): keep Dijkstra's
+    optimality while searching about as little as A*. liftbench reads it as a
+    coarse-to-fine corridor search:
+
+    1. an exact Dijkstra on a lattice ``coarsen`` times coarser (its nodes are fine nodes);
+    2. a fine Dijkstra restricted to the nodes within ``corridor`` fine cells (Chebyshev
+       distance) of the coarse path, polyline from the fine start node through the coarse
+       nodes to the fine goal node; only those nodes are evaluated (validity, cost, edges);
+    3. if the fine path touches the corridor's wall (a node at the full half-width) or
+       the corridor holds no path, the half-width is doubled and step 2 repeated, at most
+       ``max_widenings`` times. If the corridor still holds no path, or the coarse search
+       found none, the whole fine lattice is searched, so the planner finds a path
+       whenever ``dijkstra`` does.
+
+    The corridor is a subgraph of the fine lattice, so the cost is never below
+    ``dijkstra``'s; it equals it when the last stage covered the whole lattice. Whether it
+    is optimal otherwise is the research question: the benchmark reports the gap.
+    Expansions are summed over all stages.
+    """
+
+    name = "modified_dijkstra"
+    Options = ModifiedDijkstraOptions
+
+    def _solve(self, problem: Problem, budget: Budget, deadline: float) -> Plan:
+        o = self.options
+        t0 = time.perf_counter()
+        stages: list[dict[str, Any]] = []
+        totals = {"expanded": 0, "generated": 0, "reopened": 0}
+        search_time = 0.0
+
+        def add(kind: str, res: SearchResult, goal_cost: float, **extra: Any) -> None:
+            # the stage's cost includes both connectors, like plan.cost
+            nonlocal search_time
+            for k in totals:
+                totals[k] += getattr(res, k)
+            search_time += res.search_time_s
+            stages.append({"stage": kind, "status": res.status, "expanded": res.expanded,
+                           "cost": res.cost + goal_cost, **extra})
+
+        # 1. coarse lattice, exact
+        coarse_path = None
+        coarse = self._build(problem, o.resolution_deg * o.coarsen, deadline)
+        build_time = coarse.stats["build_time_s"]
+        try:
+            cends = _connect(problem, coarse, deadline)
+        except _Failure as f:
+            cends = None
+            stages.append({"stage": "coarse", "status": "failed", "expanded": 0, "message": f.message})
+        if cends is not None:
+            cres = _run_search(coarse, cends, budget, deadline)
+            add("coarse", cres, cends.goal_cost, nodes=coarse.n_nodes)
+            if cres.status in ("timeout", "limit"):
+                return Plan(status=_status_of(cres, "coarse search")[0],
+                            message=_status_of(cres, "coarse search")[1],
+                            stats={**totals, "stages": stages})
+            if cres.found:
+                coarse_path = coarse.coords(cres.path) * o.coarsen
+        # 2. fine lattice, evaluated lazily
+        fine = build_lattice(problem, float(np.deg2rad(o.resolution_deg)), o.connectivity, evaluate=False)
+        ends = _connect(problem, fine, deadline)
+        shape = np.asarray(fine.shape, dtype=np.int64)
+        N = fine.n_nodes
+        whole = int(shape.max())
+        w = o.corridor
+        widenings = 0
+        res = None
+        touched = False
+        if coarse_path is not None:
+            pts = np.concatenate([fine.coords(ends.s0)[None], coarse_path, fine.coords(ends.g0)[None]])
+            cells = _raster(pts)
+            while True:
+                allowed = np.zeros(N, np.uint8)
+                if w >= whole:
+                    allowed[:] = 1
+                else:
+                    mark_boxes(shape, cells, w, allowed)
+                region = np.flatnonzero(allowed)
+                fine.evaluate(region, deadline=deadline)
+                res = _run_search(fine, ends, budget, deadline, allowed=None if w >= whole else allowed)
+                if res.status in ("timeout", "limit"):
+                    add("corridor", res, ends.goal_cost, width=w, nodes=int(region.size))
+                    break
+                touched = False
+                if res.found and w < whole:
+                    pc = fine.coords(res.path)
+                    dist = np.abs(pc[:, None, :] - cells[None, :, :]).max(axis=2).min(axis=1)
+                    touched = bool(np.any(dist >= w))
+                add("corridor", res, ends.goal_cost, width=w, nodes=int(region.size), touched_wall=touched)
+                if w >= whole or (res.found and not touched):
+                    break
+                if widenings >= o.max_widenings:
+                    break
+                w = min(2 * w, whole)
+                widenings += 1
+        if res is None or not (res.found or res.status in ("timeout", "limit")):
+            # no coarse path, or no path inside the widest corridor: the whole fine lattice
+            fine.evaluate(None, deadline=deadline)
+            w = whole
+            res = _run_search(fine, ends, budget, deadline)
+            add("whole", res, ends.goal_cost, width=w, nodes=N)
+            touched = False
+        fine.release_build_arrays()
+        build_time += fine.stats.get("build_time_s", 0.0)
+        stats = {**totals, "search_bytes": res.search_bytes, **_lattice_stats(fine),
+                 "stages": len(stages), "stage_log": stages, "corridor_width": int(w),
+                 "widenings": widenings, "whole_lattice": bool(w >= whole), "touched_wall": touched,
+                 "coarse_resolution_deg": float(o.resolution_deg * o.coarsen),
+                 "build_time_s": build_time, "search_time_s": search_time,
+                 "total_time_s": time.perf_counter() - t0}
+        return _plan_from_search(problem, fine, ends, res, stats, what="corridor search")

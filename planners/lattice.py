@@ -1,0 +1,636 @@
+"""The joint lattice: nodes q_lo + k * delta on every axis, edges to the 3^n - 1 (or 2n) neighbours.
+
+Node validity and node cost rate come from the problem's own batched functions
+(``problem.is_valid``, ``problem.static_cost_rate``), evaluated for all nodes in a few
+chunked calls. An edge a -> b exists when both nodes are valid and the straight
+motion between them is valid, ``problem.motion_valid(a, b)``; its cost is the
+trapezoid 0.5 (c(a) + c(b)) ||q_a - q_b||. Edge validity is kept as one bit per
+(node, direction) in ``edge_bits``, the form the search kernel reads.
+
+Fast edge validity (``edge_check="lipschitz"``, the default for a plain :class:`Problem`):
+checking all ~26 N edges densely is too slow for millions of nodes, so every edge is
+first tested against a conservative bound that proves the whole straight segment
+valid, and only the edges the bound cannot certify are checked with
+``problem.motion_valid`` (batched). Along a segment q(s) = q_a + s (q_b - q_a), s in [0, 1],
+the absolute link angles phi_j(s) move linearly by dphi_j = sum_{l <= j} dq_l.
+
+* Torques. tau_i(q) = sum_{j >= i} k_j cos phi_j, so |d tau_i / ds| <= B_i = sum_{j >= i} |k_j| |dphi_j|
+  and the margin m_i(s) = tau_max_i - |tau_i(s)| satisfies m_i(s) >= m_i(a) - s B_i and
+  m_i(s) >= m_i(b) - (1 - s) B_i. The larger of the two lines is smallest where they cross,
+  at (m_i(a) + m_i(b) - B_i) / 2. So m_i(a) + m_i(b) > B_i proves |tau_i| < tau_max_i on the
+  whole segment.
+* Collisions. Every point of link l lies at p_l + t L_l u(phi_l) and moves by at most
+  D_l = sum_{l' <= l} L_l' |dphi_l'| over the segment (|d u / d phi| = 1), hence by at
+  most s D_l from q_a and (1 - s) D_l from q_b. The distance from a set of points to an
+  obstacle is 1-Lipschitz in every point, so with the per-link clearances c_l (distance
+  minus link radius, exact for circles, boxes and floors), c_l(a) + c_l(b) > D_l proves
+  the link clear on the whole segment.
+* Bounds. The joint box is convex, so a segment between two lattice nodes stays inside.
+
+An edge so certified is valid on the continuous segment, hence also at every sample
+``motion_valid`` would check, so the edge set equals the dense one exactly (a test
+compares them). Margins and clearances are stored as float32 rounded toward -inf and
+the bounds are inflated by a relative 1e-9, so rounding cannot make the test unsound.
+Problems whose validity functions are overridden (test doubles) or obstacles of other
+kinds fall back to ``edge_check="dense"``.
+
+Nodes can also be evaluated lazily, for a region only (:meth:`Lattice.evaluate`), which
+is how ``modified_dijkstra`` builds its corridor without touching the rest of the lattice.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from planners.obstacles import Box, Circle, Floor
+from planners.problem import Problem
+from planners.search_kernel import StrideGraph
+
+CONNECTIVITIES = ("full", "axis")
+MAX_LATTICE_NODES = 400_000_000
+NODE_CHUNK = 1 << 15  # nodes per batched call of the problem's functions
+PAIR_CHUNK = 1 << 16  # edges per batched motion_valid call
+_POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+
+
+class LatticeTimeout(Exception):
+    """Raised inside a lattice build when the caller's deadline passes (planners turn it into a status)."""
+
+
+def direction_steps(n: int, connectivity: str = "full") -> np.ndarray:
+    """Neighbour steps in {-1, 0, 1}^n, lexicographic; (D, n) int64.
+
+    "full": all 3^n - 1 non-zero steps; "axis": the 2n unit steps. In both, the step
+    at index D - 1 - d is the negation of step d, and the second half (first non-zero
+    component +1) are the "forward" directions.
+    """
+    if connectivity not in CONNECTIVITIES:
+        raise ValueError(f"connectivity must be one of {CONNECTIVITIES}, got {connectivity!r}")
+    steps = np.array(list(np.ndindex(*(3,) * n)), dtype=np.int64).reshape(-1, n) - 1
+    steps = steps[np.any(steps != 0, axis=1)]
+    if connectivity == "axis":
+        steps = steps[np.abs(steps).sum(axis=1) == 1]
+    return steps
+
+
+def lattice_shape(q_min: np.ndarray, q_max: np.ndarray, resolution_rad: float) -> tuple[int, ...]:
+    """Nodes per axis: k = 0 .. floor((q_max - q_min) / delta), so every node is inside the bounds."""
+    span = (np.asarray(q_max, float) - np.asarray(q_min, float)) / resolution_rad
+    return tuple(int(x) for x in np.floor(span + 1e-9).astype(np.int64) + 1)
+
+
+def lipschitz_supported(problem: Any) -> bool:
+    """True when the problem uses the stock validity functions and known obstacle kinds."""
+    if not isinstance(problem, Problem):
+        return False
+    cls = type(problem)
+    for name in ("is_valid", "motion_valid", "torque_ok", "in_bounds", "link_clearances",
+                 "collision_free", "clearance"):
+        if getattr(cls, name) is not getattr(Problem, name):
+            return False
+    return all(type(ob) in (Circle, Box, Floor) for ob in problem.obstacles)
+
+
+@dataclass
+class Lattice:
+    """A joint lattice of a problem, with (possibly partial) node and edge data.
+
+    Attributes:
+        problem: the problem.
+        resolution_rad: delta, the spacing on every axis, rad.
+        connectivity: "full" (3^n - 1 neighbours) or "axis" (2n).
+        shape: nodes per axis; node index = C-order flat index of the integer coordinates k.
+        q_lo: (n,) configuration of node k = 0, rad (the lower joint bounds).
+        steps: (D, n) neighbour steps; dir_offset (D,) index offsets; dir_length (D,) edge lengths, rad.
+        valid: (N,) uint8, 1 for evaluated valid nodes.
+        evaluated: (N,) uint8, 1 for nodes whose data has been computed.
+        rate: (N,) float64 node cost rate c(q), (N·m)^2 (0 where not evaluated or invalid).
+        edge_bits: (N, ceil(D/8)) uint8 edge validity (see :class:`planners.search_kernel.StrideGraph`).
+        edge_check: "lipschitz" or "dense" (see the module docstring).
+        stats: figures of the build (seconds, certified and densely checked edges).
+    """
+
+    problem: Problem
+    resolution_rad: float
+    connectivity: str
+    shape: tuple[int, ...]
+    q_lo: np.ndarray
+    steps: np.ndarray
+    dir_offset: np.ndarray
+    dir_length: np.ndarray
+    valid: np.ndarray
+    evaluated: np.ndarray
+    rate: np.ndarray
+    edge_bits: np.ndarray
+    edge_check: str
+    stats: dict[str, Any] = field(default_factory=dict)
+    _tmarg: np.ndarray | None = None
+    _cmarg: np.ndarray | None = None
+    _tB: np.ndarray | None = None
+    _cD: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ geometry
+
+    @property
+    def n(self) -> int:
+        return len(self.shape)
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.rate.shape[0])
+
+    @property
+    def strides(self) -> np.ndarray:
+        return np.array([int(np.prod(self.shape[i + 1:])) for i in range(self.n)], dtype=np.int64)
+
+    def coords(self, idx: np.ndarray) -> np.ndarray:
+        """Integer coordinates of node indices; (...,) -> (..., n) int64."""
+        idx = np.asarray(idx, dtype=np.int64)
+        return np.stack(np.unravel_index(idx, self.shape), axis=-1).astype(np.int64)
+
+    def index(self, coords: np.ndarray) -> np.ndarray:
+        """Node indices of integer coordinates; (..., n) -> (...)."""
+        c = np.asarray(coords, dtype=np.int64)
+        return c @ self.strides
+
+    def config(self, idx: np.ndarray) -> np.ndarray:
+        """Joint configurations of node indices, rad; (...,) -> (..., n)."""
+        return self.q_lo + self.coords(idx) * self.resolution_rad
+
+    def graph(self) -> StrideGraph:
+        """The stride graph the search kernel runs on (shares this lattice's arrays)."""
+        return StrideGraph(self.rate, self.edge_bits, self.dir_offset, self.dir_length)
+
+    def edge_count(self) -> int:
+        """Directed edges (each undirected edge counts twice)."""
+        return int(_POPCOUNT[self.edge_bits].sum(dtype=np.int64))
+
+    def nbytes(self) -> int:
+        """Bytes of the arrays kept for the search (rate, validity flags, edge bits)."""
+        return int(self.rate.nbytes + self.valid.nbytes + self.evaluated.nbytes + self.edge_bits.nbytes)
+
+    def valid_fraction(self) -> float:
+        ev = int(self.evaluated.sum(dtype=np.int64))
+        return float(self.valid.sum(dtype=np.int64)) / ev if ev else 0.0
+
+    # ------------------------------------------------------------------ evaluation
+
+    def evaluate(self, nodes: np.ndarray | None = None, deadline: float | None = None) -> None:
+        """Compute node data for ``nodes`` (all when None) not yet evaluated, then their edges.
+
+        Edges are computed between a newly evaluated node and every evaluated neighbour,
+        so evaluating a region and later a larger one gives the same bits as one build.
+        """
+        t0 = time.perf_counter()
+        N = self.n_nodes
+        if nodes is None:
+            new = np.flatnonzero(self.evaluated == 0)
+        else:
+            nodes = np.unique(np.asarray(nodes, dtype=np.int64).reshape(-1))
+            if nodes.size and (nodes[0] < 0 or nodes[-1] >= N):
+                raise ValueError("node index outside the lattice")
+            new = nodes[self.evaluated[nodes] == 0]
+        if new.size == 0:
+            return
+        lip = self.edge_check == "lipschitz"
+        if lip and self._tmarg is None:
+            self._alloc_margins()
+        p = self.problem
+        contiguous = bool(new[-1] - new[0] + 1 == new.size)  # e.g. a full build: slices, not fancy indexing
+        for a in range(0, new.size, NODE_CHUNK):
+            if deadline is not None and time.perf_counter() > deadline:
+                raise LatticeTimeout
+            idx = new[a:a + NODE_CHUNK]
+            q = self.config(idx)
+            if contiguous:
+                idx = slice(int(idx[0]), int(idx[-1]) + 1)
+            ok = np.asarray(p.is_valid(q), dtype=bool)
+            self.valid[idx] = ok
+            self.rate[idx] = np.where(ok, p.static_cost_rate(q), 0.0)
+            if lip:
+                tau = p.arm.static_torques(q)
+                self._tmarg[idx] = _round_down_f32(p.tau_max - np.abs(tau))
+                if self._cmarg is not None:
+                    self._cmarg[idx] = _round_down_f32(p.link_clearances(q))
+        self.evaluated[new] = 1
+        t_nodes = time.perf_counter() - t0
+
+        full = new.size == N
+        D = len(self.steps)
+        forward = (np.arange(D) >= D // 2).astype(np.uint8)
+        pend = np.zeros_like(self.edge_bits)
+        empty = np.zeros((1, 1), dtype=np.float32)
+        tm = self._tmarg if lip else empty
+        cm = self._cmarg if (lip and self._cmarg is not None) else empty
+        tB = self._tB if lip else np.zeros((1, 1))
+        cD = self._cD if (lip and self._cD is not None) else np.zeros((1, 1))
+        use_clear = lip and self._cmarg is not None
+        shape = np.asarray(self.shape, dtype=np.int64)
+        if full and lip:
+            # nodes whose margins exceed half the largest bound of any direction: an edge
+            # between two of them is certified without looking at its direction (vectorised)
+            safe = self.valid.astype(bool) & np.all(tm > 0.5 * tB.max(axis=0), axis=1)
+            if use_clear:
+                safe &= np.all(cm > 0.5 * cD.max(axis=0), axis=1)
+            ncert = _certify_safe_pairs(self, safe, forward)
+            unsafe = (self.valid.astype(bool) & ~safe)
+            todo = np.flatnonzero(unsafe)
+            is_new = unsafe.astype(np.uint8)
+            del safe, unsafe
+            nc, npend = _edge_pass(todo, is_new, False, shape, self.steps, self.dir_offset, forward,
+                                   self.valid, self.evaluated, tm, tB, cm, cD, lip, use_clear,
+                                   self.edge_bits, pend)
+            ncert += nc
+        else:
+            is_new = np.zeros(1 if full else N, dtype=np.uint8)
+            if not full:
+                is_new[new] = 1
+            ncert, npend = _edge_pass(new, is_new, full, shape, self.steps, self.dir_offset, forward,
+                                      self.valid, self.evaluated, tm, tB, cm, cD, lip, use_clear,
+                                      self.edge_bits, pend)
+        del is_new
+        vs, ds = _extract_pending(pend, D, npend)
+        del pend
+        ndense_ok = 0
+        for a in range(0, vs.size, PAIR_CHUNK):
+            if deadline is not None and time.perf_counter() > deadline:
+                raise LatticeTimeout
+            v, d = vs[a:a + PAIR_CHUNK], ds[a:a + PAIR_CHUNK]
+            qa = self.config(v)
+            qb = qa + self.steps[d] * self.resolution_rad
+            ok = np.asarray(p.motion_valid(qa, qb), dtype=bool)
+            _set_bits(self.edge_bits, v[ok], d[ok], self.dir_offset, D)
+            ndense_ok += int(ok.sum())
+        st = self.stats
+        st["nodes_evaluated"] = st.get("nodes_evaluated", 0) + int(new.size)
+        st["edges_certified"] = st.get("edges_certified", 0) + int(ncert)
+        st["edges_dense_checked"] = st.get("edges_dense_checked", 0) + int(npend)
+        st["edges_dense_valid"] = st.get("edges_dense_valid", 0) + ndense_ok
+        st["node_time_s"] = st.get("node_time_s", 0.0) + t_nodes
+        st["build_time_s"] = st.get("build_time_s", 0.0) + time.perf_counter() - t0
+
+    def _alloc_margins(self) -> None:
+        p = self.problem
+        N, n = self.n_nodes, self.n
+        self._tmarg = np.full((N, n), -np.inf, dtype=np.float32)
+        dq = self.steps * self.resolution_rad
+        dphi = np.abs(np.cumsum(dq, axis=1))  # (D, n)
+        k = np.abs(p.arm.gravity_coefficients())
+        B = np.flip(np.cumsum(np.flip(k * dphi, axis=1), axis=1), axis=1)  # sum_{j >= i}
+        self._tB = B * (1 + 1e-9) + 1e-9
+        if p.obstacles:
+            self._cmarg = np.full((N, n), -np.inf, dtype=np.float32)
+            L = np.asarray(p.arm.lengths)
+            Dl = np.cumsum(L * dphi, axis=1)  # sum_{l' <= l}
+            self._cD = Dl * (1 + 1e-9) + 1e-12
+
+    def release_build_arrays(self) -> None:
+        """Drop the per-node margins (needed only while edges are still being computed)."""
+        self._tmarg = None
+        self._cmarg = None
+
+    # ------------------------------------------------------------------ queries
+
+    def nearest_valid(self, q: np.ndarray, deadline: float | None = None) -> int:
+        """Index of the valid node nearest to q (Euclidean, ties to the lower index); -1 if none.
+
+        Searches growing boxes of nodes around the rounded coordinates, evaluating them
+        if needed, and stops once no node outside the box can be nearer.
+        """
+        q = np.asarray(q, dtype=float).reshape(-1)
+        m = np.asarray(self.shape)
+        kr = np.clip(np.rint((q - self.q_lo) / self.resolution_rad), 0, m - 1).astype(np.int64)
+        r = 0
+        while True:
+            lo = np.maximum(kr - r, 0)
+            hi = np.minimum(kr + r, m - 1)
+            grids = np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij")
+            idx = np.sort(self.index(np.stack([gr.ravel() for gr in grids], axis=-1)))
+            self.evaluate(idx, deadline=deadline)
+            cand = idx[self.valid[idx] == 1]
+            whole = bool(np.all(lo == 0) and np.all(hi == m - 1))
+            if cand.size:
+                d = np.linalg.norm(self.config(cand) - q, axis=1)
+                best = int(np.argmin(d))  # argmin picks the first: cand is sorted, so the lower index
+                bound = np.inf
+                for a in range(self.n):
+                    if lo[a] > 0:
+                        bound = min(bound, q[a] - (self.q_lo[a] + (lo[a] - 1) * self.resolution_rad))
+                    if hi[a] < m[a] - 1:
+                        bound = min(bound, self.q_lo[a] + (hi[a] + 1) * self.resolution_rad - q[a])
+                if d[best] < bound or whole:
+                    return int(cand[best])
+            elif whole:
+                return -1
+            r = max(1, 2 * r)
+
+
+def build_lattice(
+    problem: Problem,
+    resolution_rad: float,
+    connectivity: str = "full",
+    *,
+    evaluate: bool = True,
+    edge_check: str = "auto",
+    deadline: float | None = None,
+) -> Lattice:
+    """The lattice of ``problem`` at spacing ``resolution_rad``.
+
+    Args:
+        problem: the problem (bounds, validity, cost rate).
+        resolution_rad: node spacing, rad (> 0).
+        connectivity: "full" (3^n - 1 neighbours) or "axis" (2n).
+        evaluate: compute every node and edge now (else call :meth:`Lattice.evaluate` on regions).
+        edge_check: "auto" (lipschitz when supported), "lipschitz" or "dense".
+        deadline: ``time.perf_counter()`` value after which :class:`LatticeTimeout` is raised.
+    """
+    if not (resolution_rad > 0):
+        raise ValueError(f"resolution must be > 0, got {resolution_rad!r}")
+    if connectivity not in CONNECTIVITIES:
+        raise ValueError(f"connectivity must be one of {CONNECTIVITIES}, got {connectivity!r}")
+    if edge_check == "auto":
+        edge_check = "lipschitz" if lipschitz_supported(problem) else "dense"
+    elif edge_check == "lipschitz" and not lipschitz_supported(problem):
+        raise ValueError("edge_check='lipschitz' needs a stock Problem with circle/box/floor obstacles")
+    elif edge_check not in ("lipschitz", "dense"):
+        raise ValueError(f"edge_check must be 'auto', 'lipschitz' or 'dense', got {edge_check!r}")
+    t0 = time.perf_counter()
+    shape = lattice_shape(problem.q_min, problem.q_max, resolution_rad)
+    N = int(np.prod(shape, dtype=np.int64))
+    if N > MAX_LATTICE_NODES:
+        raise ValueError(f"a lattice of {shape} = {N} nodes is too large (limit {MAX_LATTICE_NODES}); "
+                         "use a coarser resolution")
+    n = len(shape)
+    steps = direction_steps(n, connectivity)
+    strides = np.array([int(np.prod(shape[i + 1:])) for i in range(n)], dtype=np.int64)
+    D = len(steps)
+    lat = Lattice(
+        problem=problem, resolution_rad=float(resolution_rad), connectivity=connectivity, shape=shape,
+        q_lo=np.asarray(problem.q_min, dtype=float).copy(), steps=steps, dir_offset=steps @ strides,
+        dir_length=np.linalg.norm(steps, axis=1) * float(resolution_rad),
+        valid=np.zeros(N, np.uint8), evaluated=np.zeros(N, np.uint8), rate=np.zeros(N),
+        edge_bits=np.zeros((N, (D + 7) // 8), np.uint8), edge_check=edge_check,
+    )
+    if evaluate:
+        lat.evaluate(None, deadline=deadline)
+        lat.release_build_arrays()
+    lat.stats["build_time_s"] = time.perf_counter() - t0
+    return lat
+
+
+def _certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> int:
+    """Set the edge bits of every neighbouring pair of safe nodes (numpy slices per direction)."""
+    shape = lat.shape
+    s3 = safe.reshape(shape)
+    b3 = lat.edge_bits.reshape(*shape, lat.edge_bits.shape[1])
+    D = len(lat.steps)
+    count = 0
+    for d in np.flatnonzero(forward):
+        sa, sb = [], []
+        for st, m in zip(lat.steps[d], shape, strict=True):
+            if st > 0:
+                sa.append(slice(0, m - 1))
+                sb.append(slice(1, m))
+            elif st < 0:
+                sa.append(slice(1, m))
+                sb.append(slice(0, m - 1))
+            else:
+                sa.append(slice(None))
+                sb.append(slice(None))
+        both = s3[tuple(sa)] & s3[tuple(sb)]
+        count += int(np.count_nonzero(both))
+        o = D - 1 - d
+        va = b3[(*sa, d >> 3)]
+        va |= both.astype(np.uint8) << np.uint8(d & 7)
+        vb = b3[(*sb, o >> 3)]
+        vb |= both.astype(np.uint8) << np.uint8(o & 7)
+    return count
+
+
+def _round_down_f32(x: np.ndarray) -> np.ndarray:
+    """float32 values <= x (round toward -inf), so margins never grow by rounding."""
+    x = np.asarray(x, dtype=np.float64)
+    y = x.astype(np.float32)
+    return np.where(y > x, np.nextafter(y, np.float32(-np.inf)), y)
+
+
+# ----------------------------------------------------------------------------- compiled helpers
+
+
+@njit(cache=True)
+def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated, tmarg, tB, cmarg, cD,
+               use_lip, use_clear, bits, pend):
+    """Certify edges by the Lipschitz test, or mark them pending for a dense check.
+
+    Each unordered pair is handled once: from the new node when the other is old, else
+    from the node whose direction is a forward one (``full``: every node is new and
+    evaluated, so only forward directions are visited). Returns (certified, pending).
+    """
+    n = shape.shape[0]
+    D = steps.shape[0]
+    coord = np.empty(n, np.int64)
+    ncert = 0
+    npend = 0
+    for ii in range(todo.shape[0]):
+        v = todo[ii]
+        if valid[v] == 0:
+            continue
+        r = v
+        interior = True
+        for a in range(n - 1, -1, -1):
+            c = r % shape[a]
+            coord[a] = c
+            r //= shape[a]
+            if c == 0 or c == shape[a] - 1:
+                interior = False
+        for d in range(D):
+            if full and forward[d] == 0:
+                continue
+            if not interior:
+                inside = True
+                for a in range(n):
+                    c = coord[a] + steps[d, a]
+                    if c < 0 or c >= shape[a]:
+                        inside = False
+                        break
+                if not inside:
+                    continue
+            u = v + offs[d]
+            if valid[u] == 0:
+                continue
+            if not full:
+                if evaluated[u] == 0:
+                    continue
+                if is_new[u] == 1 and forward[d] == 0:
+                    continue
+            certain = use_lip
+            if use_lip:
+                for i in range(n):
+                    if np.float64(tmarg[v, i]) + np.float64(tmarg[u, i]) <= tB[d, i]:
+                        certain = False
+                        break
+                if certain and use_clear:
+                    for i in range(n):
+                        if np.float64(cmarg[v, i]) + np.float64(cmarg[u, i]) <= cD[d, i]:
+                            certain = False
+                            break
+            if certain:
+                o = D - 1 - d
+                bits[v, d >> 3] |= np.uint8(1 << (d & 7))
+                bits[u, o >> 3] |= np.uint8(1 << (o & 7))
+                ncert += 1
+            else:
+                pend[v, d >> 3] |= np.uint8(1 << (d & 7))
+                npend += 1
+    return ncert, npend
+
+
+@njit(cache=True)
+def _extract_pending(pend, D, count):
+    vs = np.empty(count, np.int64)
+    ds = np.empty(count, np.int64)
+    k = 0
+    nb = pend.shape[1]
+    for v in range(pend.shape[0]):
+        for byte in range(nb):
+            b8 = pend[v, byte]
+            if b8 == 0:
+                continue
+            for bit in range(8):
+                if (b8 >> bit) & 1:
+                    d = byte * 8 + bit
+                    if d < D and k < count:
+                        vs[k] = v
+                        ds[k] = d
+                        k += 1
+    return vs[:k], ds[:k]
+
+
+@njit(cache=True)
+def _set_bits(bits, vs, ds, offs, D):
+    for i in range(vs.shape[0]):
+        v = vs[i]
+        d = ds[i]
+        u = v + offs[d]
+        o = D - 1 - d
+        bits[v, d >> 3] |= np.uint8(1 << (d & 7))
+        bits[u, o >> 3] |= np.uint8(1 << (o & 7))
+
+
+@njit(cache=True)
+def abstract_bits(bits, valid, shape, steps, block, ashape, tmap, abits):
+    """OR every fine edge bit into a block abstraction of the lattice.
+
+    Fine node v with coordinates k maps to the abstract node with coordinates k // block
+    (C order over ``ashape``). A fine edge v -> u whose ends map to different abstract
+    nodes sets, at the abstract node of v, the bit of the abstract step
+    S = (k_u // block) - (k_v // block), which lies in {-1, 0, 1}^n: ``tmap[t]`` is that
+    step's direction index for its ternary code t = sum_a (S_a + 1) 3^(n-1-a).
+    ``abits`` is the (N_abstract, nbytes) output.
+    """
+    n = shape.shape[0]
+    nbytes = bits.shape[1]
+    D = steps.shape[0]
+    lo_edge = np.empty(n, np.bool_)
+    hi_edge = np.empty(n, np.bool_)
+    for v in range(bits.shape[0]):
+        if valid[v] == 0:
+            continue
+        r = v
+        A = 0
+        mult = 1
+        crosses = False
+        for a in range(n - 1, -1, -1):
+            c = r % shape[a]
+            r //= shape[a]
+            q = c // block[a]
+            A += q * mult
+            mult *= ashape[a]
+            w = c - q * block[a]
+            lo_edge[a] = w == 0
+            hi_edge[a] = w == block[a] - 1
+            if lo_edge[a] or hi_edge[a]:
+                crosses = True
+        if not crosses:
+            continue  # inside its block on every axis: every edge stays in the block
+        for byte in range(nbytes):
+            b8 = bits[v, byte]
+            d = byte * 8
+            while b8 != 0 and d < D:
+                if b8 & 1:
+                    t = 0
+                    moved = False
+                    for a in range(n):
+                        s = steps[d, a]
+                        S = 0
+                        if s > 0 and hi_edge[a]:
+                            S = 1
+                        elif s < 0 and lo_edge[a]:
+                            S = -1
+                        if S != 0:
+                            moved = True
+                        t = 3 * t + S + 1
+                    if moved:
+                        e = tmap[t]
+                        if e >= 0:
+                            abits[A, e >> 3] |= np.uint8(1 << (e & 7))
+                b8 >>= 1
+                d += 1
+
+
+@njit(cache=True)
+def mark_boxes(shape, cells, w, out):
+    """Set out[v] = 1 for every node within Chebyshev distance w of any cell ((m, n) coordinates)."""
+    n = shape.shape[0]
+    lo = np.empty(n, np.int64)
+    hi = np.empty(n, np.int64)
+    c = np.empty(n, np.int64)
+    for i in range(cells.shape[0]):
+        for a in range(n):
+            lo[a] = max(cells[i, a] - w, 0)
+            hi[a] = min(cells[i, a] + w, shape[a] - 1)
+            c[a] = lo[a]
+        while True:
+            v = 0
+            for a in range(n):
+                v = v * shape[a] + c[a]
+            out[v] = 1
+            a = n - 1
+            while a >= 0:
+                c[a] += 1
+                if c[a] <= hi[a]:
+                    break
+                c[a] = lo[a]
+                a -= 1
+            if a < 0:
+                break
+
+
+def warmup_helpers() -> None:
+    """Compile the lattice's numba helpers on a tiny input (called by search_kernel.warmup)."""
+    shape = np.array([3, 3], dtype=np.int64)
+    steps = direction_steps(2)
+    offs = steps @ np.array([3, 1])
+    N, D = 9, len(steps)
+    valid = np.ones(N, np.uint8)
+    bits = np.zeros((N, 1), np.uint8)
+    pend = np.zeros((N, 1), np.uint8)
+    f32 = np.ones((N, 2), np.float32)
+    f64 = np.zeros((D, 2))
+    fwd = (np.arange(D) >= D // 2).astype(np.uint8)
+    todo = np.arange(N, dtype=np.int64)
+    for full in (True, False):
+        _edge_pass(todo, valid, full, shape, steps, offs, fwd, valid, valid, f32, f64, f32, f64, True, True,
+                   bits, pend)
+    _edge_pass(todo, valid, True, shape, steps, offs, fwd, valid, valid, np.zeros((1, 1), np.float32),
+               np.zeros((1, 1)), np.zeros((1, 1), np.float32), np.zeros((1, 1)), False, False, bits, pend)
+    vs, ds = _extract_pending(pend, D, 0)
+    _set_bits(bits, vs, ds, offs, D)
+    abstract_bits(bits, valid, shape, steps, np.array([3, 1]), np.array([1, 3]), np.zeros(9, np.int64) - 1,
+                  np.zeros((3, 1), np.uint8))
+    mark_boxes(shape, np.zeros((1, 2), np.int64), 1, np.zeros(N, np.uint8))

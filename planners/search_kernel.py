@@ -1,0 +1,523 @@
+"""The one compiled best-first search that serves ``dijkstra``, ``astar`` and ``modified_dijkstra``.
+
+The graph is a *stride graph*: nodes are the cells of an n-D array in C order, and
+node ``v`` has at most ``D`` neighbours ``v + dir_offset[d]``. Which of them exist is
+one bit per (node, direction) in ``edge_bits`` ((N, ceil(D/8)) uint8); the kernel
+reads the bits and computes neighbours from the offsets on the fly, so there is no
+adjacency list. The cost of the edge v -> v + dir_offset[d] is the trapezoid
+
+    0.5 * (rate[v] + rate[u]) * dir_length[d]
+
+(node cost rates times the edge's length). The thesis's 2-D grid is the special case
+rate = 1, dir_length = 1 (every step costs 1, diagonals included).
+
+The search is the thesis's (sec. 2.2, steps 1-4): OPEN is a binary heap, CLOSE the
+nodes marked closed; the node with the smallest key is selected, its children's
+costs are computed, a child already OPEN keeps the smaller cost (3a), a CLOSED child
+that gets a cheaper cost is re-opened (3b), a new child is added (3c); the search
+stops when the goal is selected or OPEN is empty. The key is g for Dijkstra and
+g + weight * h for (weighted) A*. Ties are broken by node index (or by a given rank,
+e.g. the numbering of the thesis's figure 2.3): the order is (key, index) everywhere,
+so results are reproducible.
+
+Every array is O(nodes): (g, rate) pairs, parent, state, the heap of (key, node) pairs and
+heap positions (and h for A*). The compiled function runs a bounded number of expansions and
+returns, so the Python wrapper checks the deadline every ``chunk`` expansions and
+resumes; compile time is paid by :func:`warmup` (numba ``cache=True`` keeps it on disk).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+# node states
+NEW, OPEN, CLOSED = 0, 1, 2
+# return codes of the compiled chunk
+_FOUND, _EXHAUSTED, _CHUNK_DONE = 0, 1, 2
+# counters layout
+_HS, _EXP, _GEN, _REOP, _TRN, _TROV = 0, 1, 2, 3, 4, 5
+
+DEFAULT_CHUNK = 8192
+
+
+@dataclass
+class StrideGraph:
+    """A graph on the cells of an n-D array, neighbours by strides (see the module docstring).
+
+    Attributes:
+        rate: (N,) float64 node cost rates (>= 0).
+        edge_bits: (N, ceil(D/8)) uint8; bit d of node v set when the edge v -> v + dir_offset[d] exists.
+            The bits must be symmetric (v -> u exists iff u -> v exists) and never point outside the array.
+        dir_offset: (D,) int64 index offset of each direction.
+        dir_length: (D,) float64 length of each direction's edge (the factor of the trapezoid).
+    """
+
+    rate: np.ndarray
+    edge_bits: np.ndarray
+    dir_offset: np.ndarray
+    dir_length: np.ndarray
+
+    def __post_init__(self) -> None:
+        self.rate = np.ascontiguousarray(self.rate, dtype=np.float64)
+        self.edge_bits = np.ascontiguousarray(self.edge_bits, dtype=np.uint8)
+        self.dir_offset = np.ascontiguousarray(self.dir_offset, dtype=np.int64)
+        self.dir_length = np.ascontiguousarray(self.dir_length, dtype=np.float64)
+        if self.edge_bits.ndim != 2 or self.edge_bits.shape[0] != self.rate.shape[0]:
+            raise ValueError("edge_bits must be (N, nbytes) with N = len(rate)")
+        if self.edge_bits.shape[1] * 8 < len(self.dir_offset):
+            raise ValueError("edge_bits has fewer bits per node than there are directions")
+        if self.dir_length.shape != self.dir_offset.shape:
+            raise ValueError("dir_offset and dir_length must have the same length")
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.rate.shape[0])
+
+    def edge_count(self) -> int:
+        """Number of directed edges (set bits)."""
+        return int(np.unpackbits(self.edge_bits, bitorder="little").sum())
+
+    def nbytes(self) -> int:
+        return int(self.rate.nbytes + self.edge_bits.nbytes)
+
+
+@dataclass
+class SearchResult:
+    """Outcome of :func:`search`.
+
+    Attributes:
+        status: "found", "unreachable" (OPEN emptied before the goal), "timeout" (deadline)
+            or "limit" (expansion cap); "complete" for an exhaustive search (goal < 0).
+        cost: g of the goal (inf unless found).
+        path: node indices start..goal (empty unless found).
+        expanded: nodes selected from OPEN (re-expansions counted again).
+        generated: children produced (edges relaxed, allowed neighbours only).
+        reopened: CLOSED nodes put back on OPEN with a cheaper cost (thesis step 3b).
+        search_time_s: wall seconds inside the search.
+        search_bytes: bytes of the search's own O(N) arrays.
+        g: (N,) cost-to-come (inf where never reached); state: (N,) 0 new, 1 open, 2 closed;
+        parent: (N,) int32 (-1 none).
+        trace: for tiny graphs, one dict per expansion (see :func:`search`).
+    """
+
+    status: str
+    cost: float
+    path: np.ndarray
+    expanded: int
+    generated: int
+    reopened: int
+    search_time_s: float
+    search_bytes: int
+    g: np.ndarray
+    state: np.ndarray
+    parent: np.ndarray
+    trace: list[dict[str, Any]] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def found(self) -> bool:
+        return self.status == "found"
+
+
+# ----------------------------------------------------------------------------- compiled parts
+
+
+@njit(cache=True, inline="always")
+def _less(ka, va, kb, vb, rank):
+    """(key, index) order, or (key, rank) when a rank array is given."""
+    if ka < kb:
+        return True
+    if ka > kb:
+        return False
+    if rank is None:
+        return va < vb
+    else:
+        return rank[va] < rank[vb]
+
+
+@njit(cache=True, inline="always")
+def _sift_up(hk, hv, pos, rank, i, k, v):
+    """Move the hole at i up until (k, v) fits, then place it there."""
+    while i > 0:
+        p = (i - 1) >> 1
+        if _less(k, v, hk[p], hv[p], rank):
+            hk[i] = hk[p]
+            hv[i] = hv[p]
+            pos[hv[i]] = i
+            i = p
+        else:
+            break
+    hk[i] = k
+    hv[i] = v
+    pos[v] = i
+
+
+@njit(cache=True, inline="always")
+def _sift_down(hk, hv, pos, rank, i, size, k, v):
+    """Move the hole at i down until (k, v) fits, then place it there."""
+    while True:
+        c = 2 * i + 1
+        if c >= size:
+            break
+        if c + 1 < size and _less(hk[c + 1], hv[c + 1], hk[c], hv[c], rank):
+            c += 1
+        if _less(hk[c], hv[c], k, v, rank):
+            hk[i] = hk[c]
+            hv[i] = hv[c]
+            pos[hv[i]] = i
+            i = c
+        else:
+            break
+    hk[i] = k
+    hv[i] = v
+    pos[v] = i
+
+
+@njit(cache=True)
+def _push_start(start, start_cost, h, weight, nd, parent, state, hk, hv, pos, cnt):
+    nd[start, 0] = start_cost
+    k = start_cost
+    if h is not None:
+        k = start_cost + weight * nd[start, 2]
+    parent[start] = -1
+    state[start] = OPEN
+    hk[0] = k
+    hv[0] = start
+    pos[start] = 0
+    cnt[_HS] = 1
+
+
+@njit(cache=True)
+def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
+         parent, state, hk, hv, pos, cnt, goal, max_exp, trace):
+    """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done.
+
+    ``nd[v] = (g[v], rate[v])``, or ``(g[v], rate[v], h[v])`` with a heuristic (``h`` is then
+    the caller's array, used as a flag), side by side, so a relaxation touches one cache
+    line per neighbour. The heap holds (key, node) pairs inline (hk, hv) with pos[node] its slot,
+    so comparisons read contiguous memory; key = g, or g + weight * h with a heuristic.
+    ``trace`` is None or the tuple
+    (sel, nchild, child, child_g, snap_state, snap_g, snap_parent, snap_close, closeseq).
+    """
+    nbytes = bits.shape[1]
+    hs = cnt[_HS]
+    expanded = cnt[_EXP]
+    generated = cnt[_GEN]
+    reopened = cnt[_REOP]
+    done = 0
+    code = _EXHAUSTED
+    while hs > 0:
+        if done >= max_exp:
+            code = _CHUNK_DONE
+            break
+        v = hv[0]
+        hs -= 1
+        if hs > 0:
+            _sift_down(hk, hv, pos, rank, 0, hs, hk[hs], hv[hs])
+        pos[v] = -1
+        state[v] = CLOSED
+        expanded += 1
+        done += 1
+        t = -1
+        if trace is not None:
+            t = cnt[_TRN]
+            if t < trace[0].shape[0]:
+                trace[0][t] = v
+                trace[1][t] = 0
+                trace[8][v] = expanded
+                cnt[_TRN] = t + 1
+            else:
+                cnt[_TROV] = 1
+                t = -1
+        if v == goal:
+            if trace is not None:
+                if t >= 0:
+                    _snapshot(trace, t, state, nd, parent)
+            code = _FOUND
+            break
+        gv = nd[v, 0]
+        rv = nd[v, 1]
+        for byte in range(nbytes):
+            b8 = bits[v, byte]
+            d = byte * 8
+            while b8 != 0:
+                if b8 & 1:
+                    u = v + dir_off[d]
+                    ok = True
+                    if allowed is not None:
+                        if allowed[u] == 0:
+                            ok = False
+                    if ok:
+                        generated += 1
+                        ng = gv + 0.5 * (rv + nd[u, 1]) * dir_len[d]
+                        if trace is not None:
+                            if t >= 0:
+                                kk = trace[1][t]
+                                trace[2][t, kk] = u
+                                trace[3][t, kk] = ng
+                                trace[1][t] = kk + 1
+                        if ng < nd[u, 0]:
+                            ku = ng
+                            push = True
+                            if h is not None:
+                                hu = nd[u, 2]
+                                if hu == np.inf:
+                                    push = False  # the relaxation proves u cannot reach the goal
+                                ku = ng + weight * hu
+                            if push:
+                                nd[u, 0] = ng
+                                parent[u] = v
+                                su = state[u]
+                                if su == OPEN:
+                                    _sift_up(hk, hv, pos, rank, pos[u], ku, u)
+                                else:
+                                    if su == CLOSED:
+                                        reopened += 1
+                                    state[u] = OPEN
+                                    hs += 1
+                                    _sift_up(hk, hv, pos, rank, hs - 1, ku, u)
+                b8 >>= 1
+                d += 1
+        if trace is not None:
+            if t >= 0:
+                _snapshot(trace, t, state, nd, parent)
+    cnt[_HS] = hs
+    cnt[_EXP] = expanded
+    cnt[_GEN] = generated
+    cnt[_REOP] = reopened
+    return code
+
+
+@njit(cache=True)
+def _snapshot(trace, t, state, nd, parent):
+    trace[4][t, :] = state
+    trace[5][t, :] = nd[:, 0]
+    trace[6][t, :] = parent
+    trace[7][t, :] = trace[8]
+
+
+@njit(cache=True)
+def _extract_path(parent, start, goal):
+    n = 0
+    v = goal
+    while v != -1:
+        n += 1
+        if v == start:
+            break
+        v = parent[v]
+    out = np.empty(n, dtype=np.int64)
+    v = goal
+    for i in range(n - 1, -1, -1):
+        out[i] = v
+        v = parent[v]
+    return out
+
+
+# ----------------------------------------------------------------------------- Python entry
+
+
+def search(
+    graph: StrideGraph,
+    start: int,
+    goal: int,
+    *,
+    start_cost: float = 0.0,
+    heuristic: np.ndarray | None = None,
+    weight: float = 1.0,
+    allowed: np.ndarray | None = None,
+    rank: np.ndarray | None = None,
+    deadline: float | None = None,
+    max_expansions: int | None = None,
+    trace: bool = False,
+    chunk: int = DEFAULT_CHUNK,
+) -> SearchResult:
+    """Best-first search from ``start`` to ``goal`` on a stride graph.
+
+    Args:
+        graph: the graph (see :class:`StrideGraph`).
+        start, goal: node indices; ``goal < 0`` searches until OPEN is empty (all
+            cost-to-come values, e.g. for a heuristic table).
+        start_cost: g of the start node (the cost of a connector leading to it).
+        heuristic: (N,) float64 h >= 0 (inf: cannot reach the goal, never opened), or None (Dijkstra).
+        weight: key = g + weight * h (weighted A* when > 1).
+        allowed: (N,) uint8/bool mask of nodes the search may enter (a corridor), or None.
+        rank: (N,) int64 tie-break rank replacing the node index, or None.
+        deadline: absolute ``time.perf_counter()`` value; checked every ``chunk`` expansions.
+        max_expansions: cap on expansions (status "limit").
+        trace: record, after every expansion, the selected node, its children with their
+            cost through it, and the OPEN / CLOSE lists (only for graphs of <= 4096 nodes).
+        chunk: expansions between deadline checks.
+
+    Returns:
+        :class:`SearchResult`.
+    """
+    t0 = time.perf_counter()
+    N = graph.n_nodes
+    if not (0 <= start < N) or goal >= N:
+        raise ValueError(f"start {start} / goal {goal} outside the graph of {N} nodes")
+    nd = np.empty((N, 2 if heuristic is None else 3))
+    nd[:, 0] = np.inf
+    nd[:, 1] = graph.rate
+    g = nd[:, 0]
+    parent = np.full(N, -1, dtype=np.int32)
+    state = np.zeros(N, dtype=np.uint8)
+    hk = np.empty(N, dtype=np.float64)
+    hv = np.empty(N, dtype=np.int32)
+    pos = np.full(N, -1, dtype=np.int32)
+    cnt = np.zeros(6, dtype=np.int64)
+    h = None
+    if heuristic is not None:
+        h = np.ascontiguousarray(heuristic, dtype=np.float64)
+        if h.shape != (N,):
+            raise ValueError(f"heuristic must have shape ({N},), got {h.shape}")
+        if np.any(h < 0) or np.any(np.isnan(h)):
+            raise ValueError("heuristic values must be >= 0 (inf allowed)")
+        nd[:, 2] = h
+    al = None
+    if allowed is not None:
+        al = np.ascontiguousarray(allowed, dtype=np.uint8)
+        if al.shape != (N,):
+            raise ValueError(f"allowed must have shape ({N},), got {al.shape}")
+    rk = None
+    if rank is not None:
+        rk = np.ascontiguousarray(rank, dtype=np.int64)
+        if rk.shape != (N,):
+            raise ValueError(f"rank must have shape ({N},), got {rk.shape}")
+    tr = None
+    if trace:
+        if N > 4096:
+            raise ValueError("trace is for tiny graphs (<= 4096 nodes)")
+        cap = 4 * N + 4
+        D = len(graph.dir_offset)
+        tr = (np.full(cap, -1, np.int64), np.zeros(cap, np.int64), np.full((cap, D), -1, np.int64),
+              np.zeros((cap, D)), np.zeros((cap, N), np.uint8), np.zeros((cap, N)),
+              np.zeros((cap, N), np.int32), np.zeros((cap, N), np.int64), np.zeros(N, np.int64))
+    search_bytes = sum(a.nbytes for a in (nd, parent, state, hk, hv, pos))
+    search_bytes += 0 if al is None else al.nbytes
+    w = float(weight)
+    if not (w >= 0):
+        raise ValueError(f"weight must be >= 0, got {weight}")
+
+    status = "complete" if goal < 0 else "unreachable"
+    if h is not None and h[start] == np.inf:
+        pass  # start provably cannot reach the goal: OPEN stays empty
+    else:
+        _push_start(start, float(start_cost), h, w, nd, parent, state, hk, hv, pos, cnt)
+    chunk = max(int(chunk), 1)
+    while True:
+        step = chunk
+        if max_expansions is not None:
+            left = int(max_expansions) - int(cnt[_EXP])
+            if left <= 0:
+                status = "limit"
+                break
+            step = min(step, left)
+        code = _run(nd, graph.edge_bits, graph.dir_offset, graph.dir_length, h, w, al, rk,
+                    parent, state, hk, hv, pos, cnt, int(goal), step, tr)
+        if code == _FOUND:
+            status = "found"
+            break
+        if code == _EXHAUSTED:
+            break
+        if deadline is not None and time.perf_counter() > deadline:
+            status = "timeout"
+            break
+    path = _extract_path(parent, int(start), int(goal)) if status == "found" else np.empty(0, np.int64)
+    cost = float(g[goal]) if status == "found" else float("inf")
+    steps = _trace_steps(tr, cnt, h, w, rk) if tr is not None else None
+    return SearchResult(
+        status=status, cost=cost, path=path, expanded=int(cnt[_EXP]), generated=int(cnt[_GEN]),
+        reopened=int(cnt[_REOP]), search_time_s=time.perf_counter() - t0, search_bytes=int(search_bytes),
+        g=g, state=state, parent=parent, trace=steps,
+        extra={"trace_overflow": bool(cnt[_TROV])} if tr is not None else {},
+    )
+
+
+def _trace_steps(tr: tuple, cnt: np.ndarray, h: np.ndarray | None, weight: float,
+                 rank: np.ndarray | None) -> list[dict[str, Any]]:
+    """Turn the recorded snapshots into one dict per expansion.
+
+    Each step: ``select`` (node, parent, g), ``children`` [(node, via, cost through it)] in
+    rank order, ``open`` [(node, parent, g)] sorted by (key, rank), ``close`` [(node, parent, g)]
+    in the order the nodes were closed. Lists use node indices (or ranks when given).
+    """
+    sel, nchild, child, child_g, s_state, s_g, s_parent, s_close, _ = tr
+    N = s_state.shape[1]
+    rk = np.arange(N) if rank is None else rank
+    steps = []
+    for t in range(int(cnt[_TRN])):
+        v = int(sel[t])
+        st, gg, par, cl = s_state[t], s_g[t], s_parent[t], s_close[t]
+
+        def lab(x: int) -> int | None:
+            return None if x < 0 else int(rk[x])
+
+        kids = [(int(child[t, k]), float(child_g[t, k])) for k in range(int(nchild[t]))]
+        kids.sort(key=lambda c: rk[c[0]])
+        # select entry: the node's (parent, g) at the time of selection = after-step values for v
+        step = {"select": (lab(v), lab(int(par[v])), float(gg[v])),
+                "children": [(lab(u), lab(v), c) for u, c in kids]}
+        opened = np.flatnonzero(st == OPEN)
+        # OPEN in the kernel's order: (key, rank), key = g (+ weight * h)
+        okey = [(float(gg[u]) + (0.0 if h is None else weight * float(h[u])), int(rk[u]), int(u))
+                for u in opened]
+        okey.sort()
+        step["open"] = [(lab(u), lab(int(par[u])), float(gg[u])) for _, _, u in okey]
+        closed = np.flatnonzero(st == CLOSED)
+        closed = closed[np.argsort(cl[closed], kind="stable")]
+        step["close"] = [(lab(int(u)), lab(int(par[u])), float(gg[u])) for u in closed]
+        steps.append(step)
+    return steps
+
+
+# ----------------------------------------------------------------------------- warm-up
+
+
+def tiny_grid_graph(shape: tuple[int, ...] = (4, 4)) -> StrideGraph:
+    """A small fully-connected stride graph (3^n - 1 neighbours, unit rates), for warm-up and tests."""
+    shape = tuple(int(s) for s in shape)
+    n = len(shape)
+    steps = np.array([s for s in np.ndindex(*(3,) * n)], dtype=np.int64) - 1
+    steps = steps[np.any(steps != 0, axis=1)]
+    strides = np.array([int(np.prod(shape[i + 1:])) for i in range(n)], dtype=np.int64)
+    N = int(np.prod(shape))
+    coords = np.array(np.unravel_index(np.arange(N), shape)).T
+    D = len(steps)
+    bits = np.zeros((N, (D + 7) // 8), np.uint8)
+    for d, s in enumerate(steps):
+        c = coords + s
+        ok = np.all((c >= 0) & (c < np.array(shape)), axis=1)
+        bits[ok, d >> 3] |= np.uint8(1 << (d & 7))
+    return StrideGraph(np.ones(N), bits, steps @ strides, np.linalg.norm(steps, axis=1).astype(float))
+
+
+def warmup() -> float:
+    """Compile (or load from numba's on-disk cache) every variant the planners use; returns seconds.
+
+    Call once before timing planners, so that JIT compilation is not counted as planning time.
+    """
+    t0 = time.perf_counter()
+    gr = tiny_grid_graph((3, 3, 3))
+    N = gr.n_nodes
+    h = np.zeros(N)
+    allowed = np.ones(N, np.uint8)
+    search(gr, 0, N - 1)
+    search(gr, 0, N - 1, heuristic=h)
+    search(gr, 0, N - 1, allowed=allowed)
+    search(gr, 0, N - 1, heuristic=h, allowed=allowed)
+    search(gr, 0, -1)
+    g2 = tiny_grid_graph((3, 3))
+    search(g2, 0, 8, trace=True, rank=np.arange(9))
+    search(g2, 0, 8, trace=True)
+    try:  # the lattice's compiled helpers, if present
+        from planners import lattice
+
+        lattice.warmup_helpers()
+    except ImportError:
+        pass
+    return time.perf_counter() - t0

@@ -1,0 +1,197 @@
+"""The compiled search kernel against scipy's Dijkstra on random stride graphs, and its contract."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra as sp_dijkstra
+
+from planners.lattice import direction_steps
+from planners.search_kernel import CLOSED, StrideGraph, search, tiny_grid_graph, warmup
+
+
+def random_graph(rng: np.random.Generator, shape: tuple[int, ...], blocked: float,
+                 connectivity: str = "full") -> StrideGraph:
+    """A stride graph on a grid: random node rates, random blocked nodes (no edges), random lengths."""
+    n = len(shape)
+    steps = direction_steps(n, connectivity)
+    strides = np.array([int(np.prod(shape[i + 1:])) for i in range(n)])
+    N = int(np.prod(shape))
+    coords = np.array(np.unravel_index(np.arange(N), shape)).T
+    free = rng.random(N) >= blocked
+    bits = np.zeros((N, (len(steps) + 7) // 8), np.uint8)
+    for d, s in enumerate(steps):
+        c = coords + s
+        inside = np.all((c >= 0) & (c < np.array(shape)), axis=1)
+        ok = inside & free
+        ok[inside] &= free[(c[inside] @ strides)]
+        bits[ok, d >> 3] |= np.uint8(1 << (d & 7))
+    lengths = np.linalg.norm(steps, axis=1) * rng.uniform(0.5, 2.0)
+    return StrideGraph(rng.uniform(0.0, 10.0, N), bits, steps @ strides, lengths)
+
+
+def explicit_csr(g: StrideGraph, allowed: np.ndarray | None = None) -> csr_matrix:
+    """The same graph as an explicit sparse matrix, edge by edge from the bits (independent of the kernel)."""
+    rows, cols, w = [], [], []
+    N = g.n_nodes
+    for v in range(N):
+        for d in range(len(g.dir_offset)):
+            if (g.edge_bits[v, d >> 3] >> (d & 7)) & 1:
+                u = v + int(g.dir_offset[d])
+                if allowed is not None and not (allowed[u] and allowed[v]):
+                    continue
+                rows.append(v)
+                cols.append(u)
+                w.append(0.5 * (g.rate[v] + g.rate[u]) * g.dir_length[d])
+    # explicit zeros would be dropped by csr_matrix; rates are > 0 almost surely, keep them anyway
+    return csr_matrix((np.asarray(w), (rows, cols)), shape=(N, N))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _compiled():
+    warmup()
+
+
+@pytest.mark.parametrize("shape,connectivity", [((9, 11), "full"), ((6, 5, 7), "full"), ((7, 8), "axis"),
+                                                ((5, 6, 4), "axis")])
+@pytest.mark.parametrize("seed", range(4))
+def test_exhaustive_costs_equal_scipy(shape, connectivity, seed):
+    rng = np.random.default_rng(seed)
+    g = random_graph(rng, shape, blocked=0.2, connectivity=connectivity)
+    start = int(rng.integers(g.n_nodes))
+    res = search(g, start, -1)
+    ref = sp_dijkstra(explicit_csr(g), directed=True, indices=start)
+    assert res.status == "complete"
+    np.testing.assert_allclose(res.g, ref, rtol=1e-12, atol=0)
+    # every node with a finite cost was closed exactly once (Dijkstra never re-opens)
+    assert np.all((res.state == CLOSED) == np.isfinite(ref))
+    assert res.reopened == 0
+    assert res.expanded == int(np.isfinite(ref).sum())
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_goal_search_path_and_cost(seed):
+    rng = np.random.default_rng(100 + seed)
+    g = random_graph(rng, (8, 9, 7), blocked=0.15)
+    A = explicit_csr(g)
+    start, goal = (int(x) for x in rng.integers(g.n_nodes, size=2))
+    ref = sp_dijkstra(A, directed=True, indices=start)
+    res = search(g, start, goal)
+    if not np.isfinite(ref[goal]):
+        assert res.status == "unreachable" and res.path.size == 0 and res.cost == np.inf
+        return
+    assert res.found
+    assert res.cost == pytest.approx(ref[goal], rel=1e-12)
+    assert res.path[0] == start and res.path[-1] == goal
+    # the path is made of existing edges and its cost is the sum of their costs
+    total = sum(A[a, b] for a, b in zip(res.path[:-1], res.path[1:], strict=True))
+    assert total == pytest.approx(res.cost, rel=1e-12)
+    # the goal search stops early: never more expansions than the exhaustive one
+    assert res.expanded <= search(g, start, -1).expanded
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_admissible_inconsistent_heuristic_reopens_and_stays_optimal(seed):
+    """Thesis step 3b: a closed node reached more cheaply is re-opened, so A* stays exact."""
+    rng = np.random.default_rng(200 + seed)
+    g = random_graph(rng, (10, 10), blocked=0.1)
+    A = explicit_csr(g)
+    goal = int(np.flatnonzero(g.edge_bits.any(axis=1))[-1])  # the last node with an edge
+    to_goal = sp_dijkstra(A.T.tocsr(), directed=True, indices=goal)  # cost-to-go
+    start = int(np.flatnonzero(np.isfinite(to_goal))[0])  # the first node that can reach the goal
+    assert start != goal
+    h = np.where(np.isfinite(to_goal), to_goal * rng.uniform(0, 1, g.n_nodes), np.inf)
+    h[goal] = 0.0
+    res = search(g, start, goal, heuristic=h)
+    assert res.found
+    assert res.cost == pytest.approx(to_goal[start], rel=1e-12)
+
+
+def test_reopening_happens():
+    """With admissible but inconsistent heuristics some closed nodes must be re-opened (and counted)."""
+    rng = np.random.default_rng(7)
+    count = 0
+    for _ in range(30):
+        g = random_graph(rng, (12, 12), blocked=0.0)
+        to_goal = sp_dijkstra(explicit_csr(g).T.tocsr(), directed=True, indices=g.n_nodes - 1)
+        h = to_goal * rng.uniform(0, 1, g.n_nodes)
+        r = search(g, 0, g.n_nodes - 1, heuristic=h)
+        assert r.cost == pytest.approx(to_goal[0], rel=1e-12)
+        count += r.reopened
+    assert count > 0
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_allowed_mask_is_the_induced_subgraph(seed):
+    rng = np.random.default_rng(300 + seed)
+    g = random_graph(rng, (9, 9, 5), blocked=0.1)
+    allowed = rng.random(g.n_nodes) < 0.7
+    start = int(np.flatnonzero(allowed)[0])
+    res = search(g, start, -1, allowed=allowed)
+    ref = sp_dijkstra(explicit_csr(g, allowed), directed=True, indices=start)
+    np.testing.assert_allclose(res.g, ref, rtol=1e-12)
+    assert not np.any(res.state[~allowed])
+
+
+def test_tie_break_is_cost_then_index():
+    """Equal costs are selected in order of node index, or of the given rank."""
+    g = tiny_grid_graph((3, 3))
+    g = StrideGraph(g.rate, g.edge_bits, g.dir_offset, np.ones_like(g.dir_length))  # unit steps
+    res = search(g, 0, 8, trace=True)
+    assert [s["select"][0] for s in res.trace] == [0, 1, 3, 4, 2, 5, 6, 7, 8]  # cost 1: 1, 3, 4; cost 2
+    rank = np.array([8, 7, 6, 5, 4, 3, 2, 1, 0])  # reversed numbering, start keeps the highest
+    rank[0], rank[8] = 0, 8
+    res = search(g, 0, 8, rank=rank, trace=True)
+    order = [s["select"][0] for s in res.trace]  # labels are ranks
+    assert order == [0, 4, 5, 7, 1, 2, 3, 6, 8]  # cost 1 by rank (nodes 4, 3, 1), then cost 2 by rank
+
+
+def test_statuses_timeout_limit_unreachable():
+    rng = np.random.default_rng(1)
+    g = random_graph(rng, (60, 60, 60), blocked=0.0)
+    res = search(g, 0, g.n_nodes - 1, deadline=time.perf_counter() - 1.0, chunk=1000)
+    assert res.status == "timeout" and not res.found and res.path.size == 0
+    assert res.expanded == 1000  # one chunk, then the deadline check
+    res = search(g, 0, g.n_nodes - 1, max_expansions=500)
+    assert res.status == "limit" and res.expanded == 500
+    # a blocked wall: the goal is unreachable
+    bits = g.edge_bits.copy()
+    coords = np.array(np.unravel_index(np.arange(g.n_nodes), (60, 60, 60))).T
+    wall = coords[:, 0] == 30
+    bits[wall] = 0
+    for d in range(len(g.dir_offset)):  # and the edges into the wall
+        u = np.arange(g.n_nodes) + g.dir_offset[d]
+        into = (u >= 0) & (u < g.n_nodes)
+        into[into] &= wall[u[into]]
+        bits[into, d >> 3] &= np.uint8(~(1 << (d & 7)) & 0xFF)
+    res = search(StrideGraph(g.rate, bits, g.dir_offset, g.dir_length), 0, g.n_nodes - 1)
+    assert res.status == "unreachable"
+    assert res.expanded == 30 * 3600
+
+
+def test_search_arrays_are_o_of_nodes():
+    rng = np.random.default_rng(2)
+    for shape in ((20, 20, 20), (40, 40, 40)):
+        g = random_graph(rng, shape, blocked=0.0)
+        res = search(g, 0, g.n_nodes - 1)
+        # (g, rate) 16 + parent 4 + state 1 + heap key 8 + heap node 4 + position 4 bytes per node
+        assert res.search_bytes == 37 * g.n_nodes
+
+
+def test_bad_input_raises():
+    g = tiny_grid_graph((3, 3))
+    with pytest.raises(ValueError):
+        search(g, 9, 0)
+    with pytest.raises(ValueError):
+        search(g, 0, 8, heuristic=np.zeros(4))
+    with pytest.raises(ValueError):
+        search(g, 0, 8, weight=-1.0)
+    with pytest.raises(ValueError):
+        search(tiny_grid_graph((70, 70)), 0, 1, trace=True)
+
+
+def test_warmup_returns_seconds():
+    assert warmup() >= 0.0
