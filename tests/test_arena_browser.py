@@ -1,0 +1,163 @@
+"""``liftbench arena``: a tiny run shown in Planner Arena, driven by headless Chromium.
+
+Skipped (with the reason) when Debian's chromium / chromium-driver, selenium or Planner Arena is
+not installed; nothing downloads a browser. ``.ci/run`` installs chromium with apt.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from liftbench_tiny_run import TESTS, tiny_run
+
+from benchmarks import arena
+
+pytestmark = pytest.mark.browser
+
+_missing = [
+    what
+    for what, ok in (
+        ("chromium (apt-get install chromium)", Path(arena.CHROMIUM).exists()),
+        ("chromedriver (apt-get install chromium-driver)", Path(arena.CHROMEDRIVER).exists()),
+        ("selenium (pip install selenium)", importlib.util.find_spec("selenium") is not None),
+        ("plannerarena (pip install plannerarena)", importlib.util.find_spec("plannerarena") is not None),
+    )
+    if not ok
+]
+if _missing:
+    pytest.skip("browser test needs " + ", ".join(_missing), allow_module_level=True)
+
+from selenium.webdriver.common.by import By  # noqa: E402
+from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    """`liftbench arena DIR --no-browser --port P` running in the background."""
+    run_dir = tiny_run(tmp_path_factory.getbasetemp() / "tiny-shared")
+    port = arena.free_port()
+    exe = Path(sys.executable).with_name("liftbench")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "benchmarks.cli"]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen(
+        [*cmd, "arena", str(run_dir), "--no-browser", "--port", str(port)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+    )
+    try:
+        ok = arena.wait_for_port(port, proc, timeout_s=180)
+        if not ok:
+            out = proc.stdout.read() if proc.poll() is not None else ""
+            pytest.fail(f"liftbench arena did not serve port {port}: {out}")
+        yield proc, port, run_dir
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+@pytest.fixture
+def browser(tmp_path):
+    """Headless Chromium; a screenshot and the page source go to tmp_path when the test fails."""
+    driver = arena.headless_chromium(tmp_path / "profile")
+    driver.failure_dir = tmp_path
+    yield driver
+    driver.quit()
+
+
+@contextlib.contextmanager
+def shot_on_failure(driver):
+    try:
+        yield
+    except BaseException:
+        shot = driver.failure_dir / "planner_arena_failure.png"
+        with contextlib.suppress(Exception):  # the browser itself may be what failed
+            driver.save_screenshot(str(shot))
+            (driver.failure_dir / "page.html").write_text(driver.page_source)
+            print(f"screenshot of the failing page: {shot}")
+        raise
+
+
+def _values(driver, css: str) -> list[str]:
+    return [e.get_attribute("value") for e in driver.find_elements(By.CSS_SELECTOR, css)]
+
+
+def test_planner_arena_shows_the_run(served, browser):
+    _, port, run_dir = served
+    from benchmarks.tables import read_table
+
+    runs = read_table(run_dir / "runs.csv")
+    with shot_on_failure(browser):
+        _check_performance_tab(browser, port, runs)
+
+
+def _check_performance_tab(browser, port, runs):
+    browser.get(f"http://127.0.0.1:{port}")
+    arena.wait_for_performance_plot(browser, timeout_s=120)
+    problems = _values(browser, "#performance-problem option")
+    assert problems == ["two-link:payload_kg=0", "two-link:payload_kg=2"]
+    planners = _values(browser, "#performance-planners input[type=checkbox]")
+    assert sorted(planners) == sorted(set(runs["label"]))
+    attributes = _values(browser, "#performance-attribute option")
+    for a in ("time", "solved", "status", "static cost", "dynamic cost", "toppra duration", "path length"):
+        assert a in attributes, attributes
+    imgs = browser.find_elements(By.CSS_SELECTOR, "#performance-plot img, #performance-plot svg")
+    assert imgs and int(imgs[0].get_attribute("naturalWidth") or 0) > 100
+    # another attribute redraws the plot
+    arena.select_attribute(browser, "static cost")
+
+
+def test_progress_tab_shows_the_anytime_planner(served, browser):
+    _, port, _ = served
+    with shot_on_failure(browser):
+        _check_progress_tab(browser, port)
+
+
+def _check_progress_tab(browser, port):
+    browser.get(f"http://127.0.0.1:{port}")
+    arena.wait_for_performance_plot(browser, timeout_s=120)
+    browser.find_element(By.LINK_TEXT, "Progress").click()
+
+    def drawn(d) -> bool:
+        imgs = d.find_elements(By.CSS_SELECTOR, "#progress-plot img")
+        return any(int(i.get_attribute("naturalWidth") or 0) > 0 for i in imgs)
+
+    WebDriverWait(browser, 120).until(drawn)
+    assert "best cost" in _values(browser, "#progress-attribute option")
+    planners = _values(browser, "#progress-planners input[type=checkbox]")
+    assert "anytime" in planners and "detour" in planners
+
+
+def test_ctrl_c_stops_planner_arena(served):
+    proc, port, _ = served
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=60) == 0
+    out = proc.stdout.read()
+    assert f"Planner Arena: http://127.0.0.1:{port}" in out and "Planner Arena stopped" in out
+    deadline = time.monotonic() + 20
+    while _listening(port) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not _listening(port)  # the server child is gone too
+    assert arena.port_free(port)
+
+
+def _listening(port: int) -> bool:
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=1.0):
+            return True
+    except OSError:
+        return False
