@@ -150,7 +150,7 @@ def evaluate(
             except ValueError:
                 exec_path = None
     else:
-        exec_path = _executed_path(problem, plan, raw, smooth or EVAL_SMOOTH, step)
+        exec_path = executed_path(problem, plan, raw, smooth or EVAL_SMOOTH, step)
         if exec_path is None:  # a path of one point, or all points equal: no motion
             out["static_cost_smoothed"] = 0.0
             return out
@@ -184,8 +184,10 @@ def densify(waypoints: np.ndarray, step: float) -> np.ndarray:
     return np.concatenate(parts)
 
 
-def _executed_path(problem: Problem, plan: Plan, raw: np.ndarray, smooth: dict[str, int],
-                   step: float) -> JointPath | None:
+def executed_path(problem: Problem, plan: Plan, raw: np.ndarray, smooth: dict[str, int],
+                  step: float) -> JointPath | None:
+    """The smooth path the evaluator times: the plan's own B-spline, else a checked fit of the raw
+    waypoints ``raw`` (k, n) rad, else the raw polyline made C2; None for fewer than two points."""
     curve = smoothed_curve(plan)
     if curve is None:
         distinct = raw[np.concatenate([[True], np.linalg.norm(np.diff(raw, axis=0), axis=1) > 0])]

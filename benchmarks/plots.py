@@ -127,13 +127,13 @@ def plan_path_curve(problem: Problem, plan: Plan) -> Any:
     """The executed path of a waypoint plan, as the evaluator defines it (``benchmarks.metrics``):
     the planner's B-spline, else the evaluator's checked B-spline fit of the raw path, else a C2
     spline through it. Returns a :class:`dynamics.paths.JointPath`, or the waypoints if all coincide."""
-    from benchmarks.metrics import EVAL_SMOOTH, _executed_path
+    from benchmarks.metrics import EVAL_SMOOTH, executed_path
 
     wp = np.asarray(plan.waypoints, dtype=float)
     raw = plan.stats.get("raw_waypoints")
     raw = wp if raw is None else np.asarray(raw, dtype=float)
     step = min(problem.cost_step_rad, problem.motion_resolution_rad)
-    path = _executed_path(problem, plan, raw, EVAL_SMOOTH, step)
+    path = executed_path(problem, plan, raw, EVAL_SMOOTH, step)
     return wp if path is None else path
 
 

@@ -309,7 +309,8 @@ def read_table(path: Path, columns: Mapping[str, Column] | None = None) -> pd.Da
             raise TableError(f"{path}: no declared schema for a file of this name")
         columns = TABLES[path.name]
     try:
-        header = next(csv.reader(open(path, encoding="utf-8", newline="")), None)
+        with open(path, encoding="utf-8", newline="") as fh:
+            header = next(csv.reader(fh), None)
     except OSError as exc:
         raise TableError(f"{path}: cannot read: {exc}") from None
     if header is None:
