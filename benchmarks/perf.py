@@ -3,9 +3,16 @@
 One function per section, each ``(quick: bool) -> list[dict]`` returning rows that
 carry at least ``section`` and ``case``; :data:`SECTIONS` maps a section name to
 "module:function", imported on demand so a section whose module or dependency is
-missing is reported, not fatal. ``what == "all"`` runs every section in order. Rows go
-to the CSV file ``args.out`` (columns: the union of the rows' keys) and, with
-``--json``, to stdout.
+missing is reported, not fatal. ``what == "all"`` runs every section in order (grid,
+dynamics, collocation, rrt, toppra, suite). After the sections, :func:`perf_targets` adds
+one row per target of the issue (section ``targets``: measured ratio, target, met or not)
+for the sections that ran. Rows go to the CSV file ``args.out`` (columns: the union of the
+rows' keys) and, with ``--json``, to stdout; each section prints its own table
+(:data:`FORMATTERS`), the targets' summary last. With grid rows, a log-log plot of time
+against lattice nodes is written next to the CSV (``results/perf_scaling.png``).
+
+Section ``suite`` (:func:`perf_suite`): the wall time of ``liftbench run --jobs 2`` (the
+default suite) in a child process; skipped with ``--quick``.
 
 Section ``grid`` (this module): on the identical 26-neighbour lattice of ``thesis-lift``
 at 10, 5, 3 and 2 deg (``--quick``: 10 deg), our ``dijkstra`` end to end (lattice build
@@ -21,7 +28,11 @@ at 10, 5, 3 and 2 deg (``--quick``: 10 deg), our ``dijkstra`` end to end (lattic
 networkx where it finishes within a minute (run in a child process with that limit),
 peak traced memory (``tracemalloc``: numpy allocations; scipy's C heap and Python
 objects of networkx are partly invisible to it, so its figures are lower bounds),
-expansions, and ``astar`` / ``modified_dijkstra`` expansions and gaps against ``dijkstra``.
+expansions, edge relaxations per second (ours: edges relaxed by the search / search time;
+scipy: every stored edge / solve time, since its Dijkstra settles every reachable node),
+and ``astar`` / ``modified_dijkstra`` expansions and gaps against ``dijkstra``. Rows of case
+``fit`` give the exponent k of total time ~ c * nodes^k per implementation (log-log least
+squares over the resolutions it finished).
 """
 
 from __future__ import annotations
@@ -51,12 +62,26 @@ SECTIONS: dict[str, str] = {
     "collocation": "benchmarks.perf_collocation:perf_collocation",
     "rrt": "benchmarks.perf_rrt:perf_rrt",
     "toppra": "benchmarks.perf_toppra:perf_toppra",
+    "suite": "benchmarks.perf:perf_suite",
+}
+
+# section name -> "module:function" (function(rows) -> str) printing that section's table
+FORMATTERS: dict[str, str] = {
+    "grid": "benchmarks.perf:_format_grid",
+    "dynamics": "benchmarks.perf_dynamics:format_dynamics",
+    "collocation": "benchmarks.perf_collocation:format_collocation",
+    "rrt": "benchmarks.perf_rrt:format_rrt",
+    "toppra": "benchmarks.perf_toppra:format_toppra",
+    "suite": "benchmarks.perf:_format_suite",
+    "targets": "benchmarks.perf:format_targets",
 }
 
 GRID_SCENARIO = "thesis-lift"
 GRID_RESOLUTIONS_DEG = (10.0, 5.0, 3.0, 2.0)
 GRID_QUICK_RESOLUTIONS_DEG = (10.0,)
 NETWORKX_LIMIT_S = 60.0
+SUITE_LIMIT_S = 3600.0
+SUITE_JOBS = 2
 
 
 def section_function(name: str) -> Callable[[bool], list[dict]]:
@@ -86,19 +111,29 @@ def cmd_perf(args: argparse.Namespace) -> int:
             skipped[name] = str(exc)
             continue
         rows.extend(fn(quick))
+    rows.extend(perf_targets(rows))
     out = getattr(args, "out", None)
+    plot = None
     if out:
         write_rows(rows, Path(out))
+        if any(r.get("section") == "grid" and r.get("total_time_s") is not None for r in rows):
+            plot = plot_scaling(rows, scaling_plot_path(Path(out)))
     if getattr(args, "json", False):
-        json.dump({"rows": [_jsonable_row(r) for r in rows], "skipped": skipped}, sys.stdout)
+        json.dump({"rows": [_jsonable_row(r) for r in rows], "skipped": skipped,
+                   "plot": None if plot is None else str(plot)}, sys.stdout)
         sys.stdout.write("\n")
     else:
         print(format_rows(rows))
         for name, why in skipped.items():
             print(f"(skipped {name}: {why})")
         if out:
-            print(f"wrote {out}")
+            print(f"wrote {out}" + (f" and {plot}" if plot else ""))
     return 0
+
+
+def scaling_plot_path(csv_path: Path) -> Path:
+    """Where the scaling plot goes: next to the CSV, ``<stem>_scaling.png`` (results/perf_scaling.png)."""
+    return csv_path.with_name(f"{csv_path.stem}_scaling.png")
 
 
 def write_rows(rows: list[dict], path: Path) -> None:
@@ -142,8 +177,15 @@ def format_rows(rows: list[dict]) -> str:
     lines = []
     for section in dict.fromkeys(r.get("section", "") for r in rows):
         srows = [r for r in rows if r.get("section") == section]
-        if section == "grid":
-            lines.append(_format_grid(srows))
+        fmt = None
+        if section in FORMATTERS:
+            mod, func = FORMATTERS[section].split(":")
+            try:
+                fmt = getattr(importlib.import_module(mod), func)
+            except (ImportError, AttributeError):
+                fmt = None
+        if fmt is not None:
+            lines.append(fmt(srows))
         else:
             lines.append(f"[{section}]")
             for r in srows:
@@ -356,18 +398,22 @@ def perf_grid(quick: bool = False) -> list[dict]:
                 "cost": plan.cost, "total_time_s": t_ours, "build_time_s": st.get("build_time_s"),
                 "solve_time_s": st.get("search_time_s"), "peak_mb": m_ours,
                 "lattice_nodes": st.get("lattice_nodes"), "edges": None, "expanded": st.get("expanded"),
+                "relaxations": st.get("generated"), "relaxations_per_s": _per_s(st.get("generated"),
+                                                                                st.get("search_time_s")),
                 "warmup_s": warm_s}
         sh, t_sh = _timed(lambda res=res: _scipy_shared(problem, res))
         _, m_sh = _peak_mb(lambda res=res: _scipy_shared(problem, res))
         ours["edges"] = sh["edges"]
         shared = {**base, "implementation": "scipy-shared", "cost": sh["cost"], "total_time_s": t_sh,
                   "build_time_s": sh["build_time_s"], "solve_time_s": sh["solve_time_s"], "peak_mb": m_sh,
-                  "lattice_nodes": sh["nodes"], "edges": sh["edges"]}
+                  "lattice_nodes": sh["nodes"], "edges": sh["edges"],
+                  "relaxations_per_s": _per_s(sh["edges"], sh["solve_time_s"])}
         de, t_de = _timed(lambda res=res: _scipy_dense(problem, res))
         _, m_de = _peak_mb(lambda res=res: _scipy_dense(problem, res))
         dense = {**base, "implementation": "scipy-dense", "cost": de["cost"], "total_time_s": t_de,
                  "build_time_s": de["build_time_s"], "solve_time_s": de["solve_time_s"], "peak_mb": m_de,
-                 "lattice_nodes": de["nodes"], "edges": de["edges"]}
+                 "lattice_nodes": de["nodes"], "edges": de["edges"],
+                 "relaxations_per_s": _per_s(de["edges"], de["solve_time_s"])}
         for ref in (shared, dense):
             ref["cost_rel_diff"] = abs(ref["cost"] - plan.cost) / abs(plan.cost)
             ours[f"speedup_vs_{ref['implementation']}"] = ref["total_time_s"] / t_ours
@@ -393,14 +439,108 @@ def perf_grid(quick: bool = False) -> list[dict]:
             rows.append({**base, "implementation": f"liftbench-{name}", "status": p2.status.value, "cost": p2.cost,
                          "total_time_s": t2, "build_time_s": p2.stats.get("build_time_s"),
                          "solve_time_s": p2.stats.get("search_time_s"), "expanded": p2.stats.get("expanded"),
+                         "relaxations": p2.stats.get("generated"),
+                         "relaxations_per_s": _per_s(p2.stats.get("generated"), p2.stats.get("search_time_s")),
                          "expansion_ratio_vs_dijkstra": st["expanded"] / max(p2.stats.get("expanded", 1), 1),
                          "gap_to_dijkstra": p2.cost / plan.cost - 1.0,
                          "corridor_width": p2.stats.get("corridor_width"),
                          "stages": p2.stats.get("stages")})
-    return rows
+    return rows + scaling_fits(rows)
+
+
+def _per_s(count: Any, seconds: Any) -> float | None:
+    if count is None or not seconds:
+        return None
+    return float(count) / float(seconds)
+
+
+GRID_IMPLEMENTATIONS = ("liftbench-dijkstra", "scipy-shared", "scipy-dense", "networkx", "liftbench-astar",
+                        "liftbench-modified_dijkstra")
+
+
+def _grid_series(rows: list[dict]) -> dict[str, tuple[np.ndarray, np.ndarray, list[float]]]:
+    """implementation -> (lattice nodes, total time s, resolutions deg) over the measured resolutions."""
+    nodes_of = {r["case"]: r.get("lattice_nodes") for r in rows
+                if r.get("section") == "grid" and r.get("implementation") == "liftbench-dijkstra"}
+    out = {}
+    for impl in GRID_IMPLEMENTATIONS:
+        pts = [(nodes_of.get(r["case"]), r.get("total_time_s"), r.get("resolution_deg")) for r in rows
+               if r.get("section") == "grid" and r.get("implementation") == impl]
+        pts = [p for p in pts if p[0] and p[1] is not None and math.isfinite(p[1]) and p[1] > 0]
+        if pts:
+            out[impl] = (np.array([p[0] for p in pts], float), np.array([p[1] for p in pts], float),
+                         [p[2] for p in pts])
+    return out
+
+
+def scaling_fits(rows: list[dict]) -> list[dict]:
+    """Fitted exponent k of total time ~ c * nodes^k per implementation (log-log least squares).
+
+    One row per implementation measured at two or more resolutions: case ``fit``, ``exponent``
+    (k), ``coefficient_s`` (c), the resolutions used, and the largest |residual| in log10.
+    """
+    out = []
+    for impl, (n, t, res) in _grid_series(rows).items():
+        if len(n) < 2:
+            continue
+        k, logc = np.polyfit(np.log(n), np.log(t), 1)
+        resid = np.log10(t) - (k * np.log10(n) + logc / np.log(10))
+        out.append({"section": "grid", "case": "fit", "implementation": impl, "exponent": float(k),
+                    "coefficient_s": float(np.exp(logc)), "points": len(n), "resolutions_deg": res,
+                    "max_abs_log10_residual": float(np.max(np.abs(resid)))})
+    return out
+
+
+PLOTTED = ("liftbench-dijkstra", "scipy-shared", "scipy-dense", "networkx")
+
+
+def plot_scaling(rows: list[dict], path: Path) -> Path | None:
+    """Log-log plot of end-to-end time against lattice nodes (ours, both scipy variants, networkx) with fitted lines.
+
+    Returns the path written, or None when no grid row has a time.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    series = {k: v for k, v in _grid_series(rows).items() if k in PLOTTED}
+    if not series:
+        return None
+    fits = {r["implementation"]: r for r in rows if r.get("section") == "grid" and r.get("case") == "fit"}
+    styles = {"liftbench-dijkstra": ("C0", "o", "liftbench dijkstra"),
+              "scipy-shared": ("C1", "s", "scipy csgraph (our lattice's edges)"),
+              "scipy-dense": ("C2", "^", "scipy csgraph (graph built with numpy)"),
+              "networkx": ("C3", "D", "networkx")}
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    for impl, (n, t, _res) in series.items():
+        color, marker, label = styles[impl]
+        if impl in fits:
+            f = fits[impl]
+            label += f"  (k = {f['exponent']:.2f})"
+            xx = np.geomspace(n.min(), n.max(), 20)
+            ax.plot(xx, f["coefficient_s"] * xx ** f["exponent"], color=color, lw=0.8, alpha=0.6)
+        ax.plot(n, t, marker=marker, color=color, ls="none", label=label)
+    if "liftbench-dijkstra" in series:
+        n, t, res = series["liftbench-dijkstra"]
+        for nn, tt, rd in zip(n, t, res, strict=True):
+            ax.annotate(f"{rd:g}°", (nn, tt), textcoords="offset points", xytext=(0, -11), ha="center",
+                        fontsize=7, color="C0")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("lattice nodes (thesis-lift, 26-neighbour)")
+    ax.set_ylabel("end-to-end time, s (build + search)")
+    ax.set_title("Grid search: time against lattice size (k = fitted exponent)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    from benchmarks.plots import save
+
+    return save(fig, path)
 
 
 def _format_grid(rows: list[dict]) -> str:
+    fits = [r for r in rows if r.get("case") == "fit"]
+    rows = [r for r in rows if r.get("case") != "fit"]
     lines = ["[grid] thesis-lift, 26-neighbour lattice: end to end (build + search / solve)",
              f"  {'case':<20} {'implementation':<28} {'total s':>8} {'build s':>8} {'solve s':>8} "
              f"{'peak MB':>8} {'expanded':>9} {'cost':>12}"]
@@ -419,4 +559,148 @@ def _format_grid(rows: list[dict]) -> str:
             ratio = _fmt(r.get("expansion_ratio_vs_dijkstra"))
             lines.append(f"    {r['case']}: {r['implementation']} expands {ratio}x fewer nodes than dijkstra, "
                          f"gap {_fmt(r.get('gap_to_dijkstra'))}")
+    if fits:
+        lines.append("  fitted exponent k of total time ~ nodes^k (log-log least squares over "
+                     + ", ".join(f"{x:g}" for x in fits[0]["resolutions_deg"]) + " deg):")
+        lines.append("    " + ", ".join(f"{f['implementation']} {f['exponent']:.3f}"
+                                        + (f" ({f['points']} pts)" if f["points"] != fits[0]["points"] else "")
+                                        for f in fits))
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- suite section
+
+
+def perf_suite(quick: bool = False) -> list[dict]:
+    """Wall time of the default suite, ``liftbench run --jobs 2 --out <tmpdir>``, as a child process.
+
+    Skipped (one row saying so) with ``--quick``: it takes minutes. Otherwise one row: the wall
+    time, the exit code, the runs written, and the planners' share (sum of ``time_s`` +
+    ``eval_time_s`` over runs per planner label, seconds of worker time, not wall time).
+    """
+    import tempfile
+
+    base = {"section": "suite", "case": "liftbench run (default suite)", "jobs": SUITE_JOBS,
+            "target_s": 300.0}
+    if quick:
+        return [{**base, "status": "skipped (--quick: the suite takes minutes)"}]
+    with tempfile.TemporaryDirectory(prefix="liftbench-perf-suite-") as tmp:
+        out_dir = Path(tmp) / "run"
+        cmd = [sys.executable, "-m", "benchmarks.cli", "run", "--jobs", str(SUITE_JOBS), "--out", str(out_dir)]
+        t0 = time.perf_counter()
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=SUITE_LIMIT_S)
+        except subprocess.TimeoutExpired:
+            return [{**base, "status": f"not finished in {SUITE_LIMIT_S:g} s", "wall_time_s": SUITE_LIMIT_S}]
+        wall = time.perf_counter() - t0
+        row: dict[str, Any] = {**base, "status": "ok" if proc.returncode == 0 else f"exit {proc.returncode}",
+                               "wall_time_s": wall, "returncode": proc.returncode}
+        if proc.returncode != 0:
+            row["stderr_tail"] = proc.stderr.strip()[-300:]
+        runs = out_dir / "runs.csv"
+        if runs.exists():
+            with open(runs, newline="") as f:
+                table = list(csv.DictReader(f))
+            row["runs"] = len(table)
+            per: dict[str, float] = {}
+            for r in table:
+                t = sum(float(r.get(k) or 0.0) for k in ("time_s", "eval_time_s"))
+                per[r.get("label", "?")] = per.get(r.get("label", "?"), 0.0) + t
+            row["worker_time_s"] = sum(per.values())
+            row["worker_time_by_label_s"] = {k: round(v, 2) for k, v in sorted(per.items(), key=lambda kv: -kv[1])}
+            row["overhead_s"] = wall - row["worker_time_s"] / SUITE_JOBS
+    return [row]
+
+
+def _format_suite(rows: list[dict]) -> str:
+    lines = ["[suite] `liftbench run` (default suite) as a child process"]
+    for r in rows:
+        lines.append(f"  jobs {r.get('jobs')}: {r.get('status')}, wall {_fmt(r.get('wall_time_s'))} s "
+                     f"(target < {_fmt(r.get('target_s'))} s), runs {_fmt(r.get('runs'))}, "
+                     f"worker time {_fmt(r.get('worker_time_s'))} s")
+        if r.get("worker_time_by_label_s"):
+            lines.append("    worker s by planner: " + ", ".join(f"{k} {v:g}"
+                                                                 for k, v in r["worker_time_by_label_s"].items()))
+    return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------- targets
+
+
+def _find(rows: list[dict], **match: Any) -> dict | None:
+    for r in rows:
+        if all(r.get(k) == v for k, v in match.items()):
+            return r
+    return None
+
+
+def perf_targets(rows: list[dict]) -> list[dict]:
+    """The issue's targets, judged on the rows of this run: one row per target of a section that ran.
+
+    Columns: ``case`` (the target), ``measured``, ``op`` (">=" or "<="), ``target``, ``met``
+    (True/False, None when the figure was not measured in this run, e.g. with --quick) and
+    ``detail``.
+    """
+    ran = {r.get("section") for r in rows}
+    out: list[dict] = []
+
+    def add(section: str, name: str, measured: Any, op: str, target: float, detail: str = "",
+            missing: str = "") -> None:
+        if section not in ran:
+            return
+        ok = None
+        if measured is not None and isinstance(measured, int | float) and math.isfinite(measured):
+            ok = bool(measured >= target) if op == ">=" else bool(measured <= target)
+        else:
+            measured = None
+            detail = missing or "not measured in this run"
+        out.append({"section": "targets", "case": name, "measured": measured, "op": op, "target": target,
+                    "met": ok, "detail": detail, "of_section": section})
+
+    g2 = f"{GRID_SCENARIO}@2deg"
+    g5 = f"{GRID_SCENARIO}@5deg"
+    ours2 = _find(rows, section="grid", case=g2, implementation="liftbench-dijkstra") or {}
+    ours5 = _find(rows, section="grid", case=g5, implementation="liftbench-dijkstra") or {}
+    nx5 = _find(rows, section="grid", case=g5, implementation="networkx") or {}
+    md2 = _find(rows, section="grid", case=g2, implementation="liftbench-modified_dijkstra") or {}
+    need2 = "needs the 2 deg lattice (not run with --quick)"
+    for ref, strict in (("scipy-shared", " (strict)"), ("scipy-dense", "")):
+        add("grid", f"dijkstra end to end vs {ref} @2deg{strict}", ours2.get(f"speedup_vs_{ref}"), ">=", 5.0,
+            f"ours {_fmt(ours2.get('total_time_s'))} s", need2)
+    add("grid", "dijkstra end to end vs networkx @5deg", ours5.get("speedup_vs_networkx"), ">=", 100.0,
+        f"ours {_fmt(ours5.get('total_time_s'))} s, networkx {_fmt(nx5.get('total_time_s'))} s",
+        nx5.get("status") or "needs the 5 deg lattice (not run with --quick)")
+    for ref, strict in (("scipy-shared", " (strict)"), ("scipy-dense", "")):
+        add("grid", f"dijkstra peak memory / {ref} @2deg{strict}", ours2.get(f"memory_ratio_vs_{ref}"), "<=", 0.1,
+            f"ours {_fmt(ours2.get('peak_mb'))} MB (tracemalloc)", need2)
+    add("grid", "modified_dijkstra expansions: dijkstra / modified @2deg", md2.get("expansion_ratio_vs_dijkstra"),
+        ">=", 10.0, f"gap to dijkstra {_fmt(md2.get('gap_to_dijkstra'))}", need2)
+
+    st = [r for r in rows if r.get("section") == "dynamics" and r.get("case") == "static_torques"
+          and r.get("ratio") is not None and math.isfinite(r["ratio"])]
+    worst = min(st, key=lambda r: r["ratio"]) if st else {}
+    add("dynamics", "batched static_torques vs pinocchio gravity loop (worst batch)", worst.get("ratio"), ">=",
+        20.0, ("by batch: " + ", ".join(f"{r['size']:.0e} {r['ratio']:.3g}x" for r in st)) if st else "",
+        "pinocchio not installed")
+
+    for config in ("ompl-defaults", "k_nearest=False"):
+        for how in ("equal-time", "equal-iterations"):
+            r = _find(rows, section="rrt", case=f"{config}:{how}", objective="static") or {}
+            add("rrt", f"RRT* torque / path-length iterations/s ({config}, {how})", r.get("ratio_vs_length"), ">=",
+                0.5, f"{_fmt(r.get('iterations_per_s'))} it/s, {_fmt(r.get('calls_per_iteration'))} cost calls/it")
+
+    s = _find(rows, section="suite") or {}
+    add("suite", f"default suite wall time, --jobs {SUITE_JOBS} (s)",
+        s.get("wall_time_s") if s.get("status") == "ok" else None, "<=", 300.0,
+        f"{_fmt(s.get('runs'))} runs", s.get("status") or "")
+    return out
+
+
+def format_targets(rows: list[dict]) -> str:
+    """The targets' summary."""
+    lines = ["[targets] ratio against target, this run on this machine"]
+    for r in rows:
+        verdict = {True: "met", False: "MISSED", None: "not measured"}[r.get("met")]
+        lines.append(f"  {verdict:<12} {r['case']:<72} {_fmt(r.get('measured')):>8} {r['op']} {r['target']:g}"
+                     + (f"   {r['detail']}" if r.get("detail") else ""))
     return "\n".join(lines)

@@ -85,6 +85,18 @@ def perf_dynamics(quick: bool = False) -> list[dict]:
     return rows
 
 
+def format_dynamics(rows: list[dict]) -> str:
+    """The dynamics section as a table."""
+    from benchmarks.perf import _fmt
+
+    lines = ["[dynamics] thesis-lift arm: configurations per second, batched numpy vs Pinocchio per configuration",
+             f"  {'case':<18} {'batch':>8} {'ours /s':>10} {'reference':<40} {'ref /s':>10} {'ratio':>8}"]
+    for r in rows:
+        lines.append(f"  {r['case']:<18} {r['size']:>8.0e} {_fmt(r['ours_per_s']):>10} {r['reference']:<40} "
+                     f"{_fmt(r['reference_per_s']):>10} {_fmt(r['ratio']):>8}")
+    return "\n".join(lines)
+
+
 if __name__ == "__main__":
     for r in perf_dynamics():
         print(r)

@@ -20,15 +20,26 @@ def test_perf_grid_quick_json(tmp_path):
                            "--out", str(out_csv)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
-    rows = data["rows"]
+    all_rows = data["rows"]
+    rows = [r for r in all_rows if r["section"] == "grid"]
     impl = {r["implementation"]: r for r in rows}
     assert {"liftbench-dijkstra", "scipy-shared", "scipy-dense", "networkx", "liftbench-astar",
             "liftbench-modified_dijkstra"} <= set(impl)
     ours = impl["liftbench-dijkstra"]
-    assert all(r["section"] == "grid" and r["case"] == "thesis-lift@10deg" for r in rows)
+    # one resolution: no fitted exponent (it needs two), every row of that case
+    assert all(r["case"] == "thesis-lift@10deg" for r in rows)
     for key in ("total_time_s", "build_time_s", "solve_time_s", "peak_mb", "lattice_nodes", "edges", "expanded",
-                "speedup_vs_scipy-shared", "speedup_vs_scipy-dense", "memory_ratio_vs_scipy-shared", "warmup_s"):
+                "speedup_vs_scipy-shared", "speedup_vs_scipy-dense", "memory_ratio_vs_scipy-shared", "warmup_s",
+                "relaxations", "relaxations_per_s"):
         assert ours[key] is not None, key
+    assert impl["scipy-shared"]["relaxations_per_s"] > 0
+    # the grid's targets are listed, not judged: they need the 2 and 5 deg lattices
+    targets = [r for r in all_rows if r["section"] == "targets"]
+    assert len(targets) == 6 and all(t["met"] is None for t in targets)
+    assert {r["section"] for r in all_rows} == {"grid", "targets"}
+    # the scaling plot next to the CSV
+    assert data["plot"] == str(tmp_path / "perf_scaling.png")
+    assert (tmp_path / "perf_scaling.png").stat().st_size > 1000
     assert ours["lattice_nodes"] == 19 * 31 * 31
     assert ours["edges"] == impl["scipy-shared"]["edges"] == impl["scipy-dense"]["edges"]
     # the identical lattice: every reference finds the same optimum
@@ -39,7 +50,7 @@ def test_perf_grid_quick_json(tmp_path):
     # the CSV holds the same rows
     with open(out_csv) as f:
         table = list(csv.DictReader(f))
-    assert len(table) == len(rows)
+    assert len(table) == len(all_rows)
     assert {"section", "case", "implementation", "total_time_s"} <= set(table[0])
 
 
@@ -81,3 +92,155 @@ def test_all_iterates_over_the_sections(monkeypatch, tmp_path, capsys):
 def test_unknown_section_is_a_clear_error():
     with pytest.raises(LiftbenchError, match="sections"):
         perf.section_function("nope")
+
+
+# ----------------------------------------------------------------------------- derived figures
+
+
+def _grid_rows(times: dict[str, list[float]], nodes: list[int], res: list[float]) -> list[dict]:
+    rows = []
+    for i, (n, r) in enumerate(zip(nodes, res, strict=True)):
+        for impl, t in times.items():
+            row = {"section": "grid", "case": f"thesis-lift@{r:g}deg", "resolution_deg": r,
+                   "implementation": impl, "total_time_s": t[i]}
+            if impl == "liftbench-dijkstra":
+                row["lattice_nodes"] = n
+            rows.append(row)
+    return rows
+
+
+def test_scaling_fit_recovers_a_power_law_and_plots(tmp_path):
+    nodes = [10**4, 10**5, 10**6]
+    rows = _grid_rows({"liftbench-dijkstra": [2e-7 * n**1.1 for n in nodes],
+                       "scipy-shared": [1e-6 * n**1.0 for n in nodes],
+                       "networkx": [3e-5 * nodes[0] ** 1.2, None, None]}, nodes, [10.0, 5.0, 2.0])
+    fits = {f["implementation"]: f for f in perf.scaling_fits(rows)}
+    assert set(fits) == {"liftbench-dijkstra", "scipy-shared"}  # networkx: one point, no fit
+    assert fits["liftbench-dijkstra"]["exponent"] == pytest.approx(1.1, abs=1e-9)
+    assert fits["liftbench-dijkstra"]["coefficient_s"] == pytest.approx(2e-7, rel=1e-6)
+    assert fits["scipy-shared"]["exponent"] == pytest.approx(1.0, abs=1e-9)
+    assert fits["scipy-shared"]["resolutions_deg"] == [10.0, 5.0, 2.0]
+    out = perf.plot_scaling(rows + list(fits.values()), tmp_path / "s.png")
+    assert out == tmp_path / "s.png" and out.stat().st_size > 1000
+    assert "fitted exponent" in perf.format_rows(rows + list(fits.values()))
+    assert perf.scaling_plot_path(perf.Path("results/perf.csv")) == perf.Path("results/perf_scaling.png")
+
+
+def test_targets_are_judged_on_the_rows():
+    rows = [
+        {"section": "grid", "case": "thesis-lift@2deg", "implementation": "liftbench-dijkstra",
+         "speedup_vs_scipy-shared": 6.0, "speedup_vs_scipy-dense": 40.0, "memory_ratio_vs_scipy-shared": 0.2,
+         "memory_ratio_vs_scipy-dense": 0.05, "total_time_s": 1.0, "peak_mb": 3.0},
+        {"section": "grid", "case": "thesis-lift@5deg", "implementation": "liftbench-dijkstra",
+         "speedup_vs_networkx": 150.0},
+        {"section": "grid", "case": "thesis-lift@2deg", "implementation": "liftbench-modified_dijkstra",
+         "expansion_ratio_vs_dijkstra": 8.0, "gap_to_dijkstra": 0.0},
+        {"section": "dynamics", "case": "static_torques", "size": 1000, "ratio": 25.0},
+        {"section": "dynamics", "case": "static_torques", "size": 10**6, "ratio": 19.0},
+        {"section": "rrt", "case": "ompl-defaults:equal-time", "objective": "static", "ratio_vs_length": 0.6},
+        {"section": "suite", "case": "x", "status": "ok", "wall_time_s": 250.0, "runs": 3},
+    ]
+    t = {r["case"]: r for r in perf.perf_targets(rows)}
+    assert all(r["section"] == "targets" for r in t.values())
+    assert t["dijkstra end to end vs scipy-shared @2deg (strict)"]["met"] is True
+    assert t["dijkstra end to end vs networkx @5deg"]["met"] is True
+    assert t["dijkstra peak memory / scipy-shared @2deg (strict)"]["met"] is False
+    assert t["dijkstra peak memory / scipy-dense @2deg"]["met"] is True
+    md = t["modified_dijkstra expansions: dijkstra / modified @2deg"]
+    assert md["met"] is False and "gap" in md["detail"]
+    st = t["batched static_torques vs pinocchio gravity loop (worst batch)"]
+    assert st["measured"] == 19.0 and st["met"] is False  # judged on the worst batch
+    assert t["RRT* torque / path-length iterations/s (ompl-defaults, equal-time)"]["met"] is True
+    assert t["RRT* torque / path-length iterations/s (k_nearest=False, equal-time)"]["met"] is None
+    assert t["default suite wall time, --jobs 2 (s)"]["met"] is True
+    text = perf.format_targets(list(t.values()))
+    assert "MISSED" in text and "not measured" in text
+    # targets only for the sections that ran
+    assert {r["of_section"] for r in perf.perf_targets(rows[3:4])} == {"dynamics"}
+
+
+# ----------------------------------------------------------------------------- the other sections, tiny sizes
+
+
+def test_perf_suite_is_a_choice_and_skipped_when_quick():
+    from benchmarks.cli import build_parser
+
+    assert build_parser().parse_args(["perf", "suite"]).what == "suite"
+    rows = perf.perf_suite(quick=True)
+    assert len(rows) == 1 and rows[0]["status"].startswith("skipped")
+    assert "suite" in perf.SECTIONS and list(perf.SECTIONS)[-1] == "suite"
+
+
+def test_perf_dynamics_quick():
+    pytest.importorskip("pinocchio")
+    from benchmarks.perf_dynamics import format_dynamics, perf_dynamics
+
+    rows = perf_dynamics(quick=True)
+    assert {(r["case"], r["size"]) for r in rows} == {(c, s) for c in ("static_torques", "inverse_dynamics")
+                                                       for s in (10**3, 10**4)}
+    for r in rows:
+        assert r["ours_per_s"] > 0 and r["reference_per_s"] > 0
+        assert r["ratio"] == pytest.approx(r["ours_per_s"] / r["reference_per_s"])
+    assert "computeGeneralizedGravity" in format_dynamics(rows)
+
+
+def test_perf_rrt_quick():
+    pytest.importorskip("ompl")
+    from benchmarks.perf_rrt import format_rrt, perf_rrt
+
+    rows = perf_rrt(quick=True)
+    cases = {(r["case"], r["objective"]) for r in rows}
+    for config in ("ompl-defaults", "k_nearest=False"):
+        assert {(f"{config}:equal-time", o) for o in ("length", "python_length", "static")} <= cases
+        assert {(f"{config}:equal-iterations", o) for o in ("length", "static")} <= cases
+    for r in rows:
+        if r["case"].endswith("equal-iterations"):
+            assert r["iterations"] == 200  # stopped on the iteration cap
+        if r["case"] != "motion-cost-call":
+            assert r["iterations_per_s"] > 0 and r["ratio_vs_length"] > 0
+            if r["objective"] == "length":
+                assert r["ratio_vs_length"] == pytest.approx(1.0) and r["motion_cost_calls"] is None
+            else:
+                assert r["calls_per_iteration"] > 0
+    calls = {r["objective"]: r for r in rows if r["case"] == "motion-cost-call"}
+    assert {"length", "python_constant", "static"} <= set(calls)
+    assert calls["length"]["slowdown_vs_cpp_length"] == pytest.approx(1.0)
+    assert "ratio" in format_rrt(rows)
+
+
+def test_perf_toppra_quick():
+    from benchmarks.perf_toppra import QUICK_GRIDPOINTS, format_toppra, perf_toppra
+
+    rows = perf_toppra(quick=True)
+    assert [(r["gridpoints"], r["implementation"]) for r in rows] == [
+        (n, impl) for n in QUICK_GRIDPOINTS for impl in ("liftbench", "toppra-stock")]
+    for r in rows:
+        assert r["time_s"] > 0 and r["duration_s"] > 0
+        if r["implementation"] == "liftbench":
+            assert r["status"] == "ok" and r["attempts"] >= 1
+            assert r["max_overshoot"] <= 1e-4  # the dense check's tolerance
+            assert r["speedup_vs_toppra_stock"] > 0
+    # the same path, grid and limits: the durations agree to the overshoot back-off
+    for n in QUICK_GRIDPOINTS:
+        ours, stock = (r for r in rows if r["gridpoints"] == n)
+        assert ours["duration_s"] == pytest.approx(stock["duration_s"], rel=0.1)
+    assert "speedup" in format_toppra(rows)
+
+
+def test_perf_collocation_quick():
+    pytest.importorskip("casadi")
+    from benchmarks.perf_collocation import format_collocation, perf_collocation
+
+    rows = perf_collocation(quick=True)
+    runs = {r["run"] for r in rows}
+    assert {"cold, expand=on", "cold, expand=off"} <= runs
+    for r in rows:
+        assert r["N"] == 10 and r["iterations"] > 0
+        for key in ("build_time_s", "solver_setup_time_s", "ipopt_time_s", "eval_share", "total_time_s"):
+            assert r[key] >= 0, key
+        assert 0 < r["eval_share"] <= 1
+    on = next(r for r in rows if r["run"] == "cold, expand=on")
+    assert on["expand_speedup_ipopt"] > 0 and on["expand_speedup_total"] > 0
+    if "warm" in runs:
+        assert next(r for r in rows if r["run"] == "warm")["warm_iteration_ratio"] > 0
+    assert "eval %" in format_collocation(rows)
