@@ -201,6 +201,7 @@ class Lattice:
         if lip and self._tmarg is None:
             self._alloc_margins()
         p = self.problem
+        own_api = type(p).is_valid is Problem.is_valid and type(p).static_cost_rate is Problem.static_cost_rate
         contiguous = bool(new[-1] - new[0] + 1 == new.size)  # e.g. a full build: slices, not fancy indexing
         for a in range(0, new.size, NODE_CHUNK):
             if deadline is not None and time.perf_counter() > deadline:
@@ -209,14 +210,20 @@ class Lattice:
             q = self.config(idx)
             if contiguous:
                 idx = slice(int(idx[0]), int(idx[-1]) + 1)
-            ok = np.asarray(p.is_valid(q), dtype=bool)
+            tau = p.arm.static_torques(q)
+            clear = p.link_clearances(q) if (p.obstacles and (lip or own_api)) else None
+            if own_api:  # torques and clearances once per node, for validity, rate and margins alike
+                ok = np.asarray(p.valid_from(q, tau, clear), dtype=bool)
+                rate = p.cost_rate_from(tau)
+            else:  # a Problem subclass with its own validity or cost: ask it
+                ok = np.asarray(p.is_valid(q), dtype=bool)
+                rate = p.static_cost_rate(q)
             self.valid[idx] = ok
-            self.rate[idx] = np.where(ok, p.static_cost_rate(q), 0.0)
+            self.rate[idx] = np.where(ok, rate, 0.0)
             if lip:
-                tau = p.arm.static_torques(q)
                 self._tmarg[idx] = _round_down_f32(p.tau_max - np.abs(tau))
                 if self._cmarg is not None:
-                    self._cmarg[idx] = _round_down_f32(p.link_clearances(q))
+                    self._cmarg[idx] = _round_down_f32(clear)
         self.evaluated[new] = 1
         t_nodes = time.perf_counter() - t0
 

@@ -111,6 +111,7 @@ class Problem:
         return np.min(self.link_clearances(q), axis=-1)
 
     def collision_free(self, q: np.ndarray) -> np.ndarray:
+        """No thickened link touches an obstacle; (..., n) -> (...)."""
         if not self.obstacles:
             return np.ones(np.shape(q)[:-1], dtype=bool)
         return self.clearance(q) > 0
@@ -118,9 +119,18 @@ class Problem:
     def is_valid(self, q: np.ndarray) -> np.ndarray:
         """Inside the bounds, static torques within limits, no link touching an obstacle; (..., n) -> (...)."""
         q = np.asarray(q, dtype=float)
-        ok = self.in_bounds(q) & self.torque_ok(q)
+        clear = self.link_clearances(q) if self.obstacles else None
+        return self.valid_from(q, self.arm.static_torques(q), clear)
+
+    def valid_from(self, q: np.ndarray, tau: np.ndarray, link_clearances: np.ndarray | None) -> np.ndarray:
+        """:meth:`is_valid` from precomputed static torques (..., n) and link clearances (..., n) or None.
+
+        For callers that need the torques and clearances anyway (the lattice build), so that
+        each is computed once.
+        """
+        ok = self.in_bounds(q) & np.all(np.abs(tau) <= self.tau_max, axis=-1)
         if self.obstacles:
-            ok &= self.collision_free(q)
+            ok &= np.min(link_clearances, axis=-1) > 0
         return ok
 
     def invalid_reason(self, q: np.ndarray) -> str:
@@ -177,8 +187,12 @@ class Problem:
 
     def static_cost_rate(self, q: np.ndarray) -> np.ndarray:
         """c(q) = ||W tau_g(q)||^2 + length_weight, (N·m)^2; (..., n) -> (...)."""
-        tau = self.arm.static_torques(q) * self.torque_weight
-        return np.sum(tau * tau, axis=-1) + self.length_weight
+        return self.cost_rate_from(self.arm.static_torques(q))
+
+    def cost_rate_from(self, tau: np.ndarray) -> np.ndarray:
+        """:meth:`static_cost_rate` from precomputed static torques (..., n)."""
+        wt = tau * self.torque_weight
+        return np.sum(wt * wt, axis=-1) + self.length_weight
 
     def path_static_cost(self, waypoints: np.ndarray) -> float:
         """The static objective of a polyline path, (N·m)^2·rad: the one ruler for every planner.
