@@ -211,7 +211,7 @@ class Lattice:
             if contiguous:
                 idx = slice(int(idx[0]), int(idx[-1]) + 1)
             tau = p.arm.static_torques(q)
-            clear = p.link_clearances(q) if (p.obstacles and (lip or own_api)) else None
+            clear = p.link_clearances(q, depth=False) if (p.obstacles and (lip or own_api)) else None
             if own_api:  # torques and clearances once per node, for validity, rate and margins alike
                 ok = np.asarray(p.valid_from(q, tau, clear), dtype=bool)
                 rate = p.cost_rate_from(tau)

@@ -20,7 +20,7 @@ class Circle:
     radius_m: float
     kind: str = "circle"
 
-    def segment_distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def segment_distance(self, a: np.ndarray, b: np.ndarray, depth: bool = True) -> np.ndarray:
         """Signed distance from segments a-b ((..., 2) each) to the disc, m; shape (...)."""
         c = np.asarray(self.center_m)
         return _point_segment_distance(c, a, b) - self.radius_m
@@ -37,12 +37,13 @@ class Box:
     max_m: tuple[float, float]
     kind: str = "box"
 
-    def segment_distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def segment_distance(self, a: np.ndarray, b: np.ndarray, depth: bool = True) -> np.ndarray:
         """Signed distance from segments a-b to the box, m; shape (...).
 
         Apart: the exact distance, attained at a segment end or a box corner.
         Overlapping: minus the deepest penetration of the segment, found by
-        ternary search of the (convex) box signed distance along the segment.
+        ternary search of the (convex) box signed distance along the segment; with
+        ``depth=False`` an overlap is reported as 0 (enough for validity, much cheaper).
         """
         lo, hi = np.asarray(self.min_m, dtype=float), np.asarray(self.max_m, dtype=float)
         d = np.minimum(_point_box_sdf(a, lo, hi), _point_box_sdf(b, lo, hi))
@@ -53,7 +54,7 @@ class Box:
         if np.any(hit):
             a, b = np.broadcast_arrays(a, b)
             d = np.array(d, dtype=float)
-            d[hit] = -_deepest_inside(a[hit], b[hit], lo, hi)
+            d[hit] = -_deepest_inside(a[hit], b[hit], lo, hi) if depth else 0.0
         return d
 
     def to_dict(self) -> dict:
@@ -67,7 +68,8 @@ class Floor:
     height_m: float
     kind: str = "floor"
 
-    def segment_distance(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def segment_distance(self, a: np.ndarray, b: np.ndarray, depth: bool = True) -> np.ndarray:
+        """Signed distance from segments a-b to the floor, m (exact, depth included); shape (...)."""
         return np.minimum(a[..., 1], b[..., 1]) - self.height_m
 
     def to_dict(self) -> dict:

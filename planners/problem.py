@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from dynamics.arm import PlanarArm
-from planners.obstacles import Obstacle
+from planners.obstacles import Box, Obstacle
 
 DEFAULT_COST_STEP_RAD = float(np.deg2rad(0.5))
 DEFAULT_MOTION_RESOLUTION_RAD = float(np.deg2rad(1.0))
@@ -96,14 +96,20 @@ class Problem:
         """|static torque| within its limit on every joint; (..., n) -> (...)."""
         return np.all(np.abs(self.arm.static_torques(q)) <= self.tau_max, axis=-1)
 
-    def link_clearances(self, q: np.ndarray) -> np.ndarray:
-        """Signed distance of each thickened link to the nearest obstacle, m; (..., n) -> (..., n)."""
+    def link_clearances(self, q: np.ndarray, depth: bool = True) -> np.ndarray:
+        """Signed distance of each thickened link to the nearest obstacle, m; (..., n) -> (..., n).
+
+        ``depth=False``: where a link overlaps a box, -link_radius_m instead of the (costly)
+        penetration depth; the sign, and so validity, is the same.
+        """
         q = np.asarray(q, dtype=float)
         pts = self.arm.joint_positions(q)
         a, b = pts[..., :-1, :], pts[..., 1:, :]
         d = np.full(q.shape, np.inf)
         for ob in self.obstacles:
-            d = np.minimum(d, ob.segment_distance(a, b))
+            # only a Box has a costly depth; other obstacles (a user's too) keep the 2-argument call
+            d = np.minimum(d, ob.segment_distance(a, b, depth=False) if not depth and isinstance(ob, Box)
+                           else ob.segment_distance(a, b))
         return d - self.link_radius_m
 
     def clearance(self, q: np.ndarray) -> np.ndarray:
@@ -114,12 +120,12 @@ class Problem:
         """No thickened link touches an obstacle; (..., n) -> (...)."""
         if not self.obstacles:
             return np.ones(np.shape(q)[:-1], dtype=bool)
-        return self.clearance(q) > 0
+        return np.min(self.link_clearances(q, depth=False), axis=-1) > 0
 
     def is_valid(self, q: np.ndarray) -> np.ndarray:
         """Inside the bounds, static torques within limits, no link touching an obstacle; (..., n) -> (...)."""
         q = np.asarray(q, dtype=float)
-        clear = self.link_clearances(q) if self.obstacles else None
+        clear = self.link_clearances(q, depth=False) if self.obstacles else None
         return self.valid_from(q, self.arm.static_torques(q), clear)
 
     def valid_from(self, q: np.ndarray, tau: np.ndarray, link_clearances: np.ndarray | None) -> np.ndarray:

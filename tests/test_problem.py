@@ -108,3 +108,13 @@ def test_hanging_arm_has_zero_static_cost_rate():
 def test_problem_rejects_bad_shapes():
     with pytest.raises(ValueError, match="tau_max must have 3 entries"):
         problem_with(tau_max=[1, 2])
+
+
+def test_clearance_without_depth_has_the_same_sign():
+    p = load_scenario("shelf")
+    rng = np.random.default_rng(3)
+    q = rng.uniform(p.q_min, p.q_max, (4000, 3))
+    deep, cheap = p.link_clearances(q), p.link_clearances(q, depth=False)
+    assert np.any(deep < 0) and np.any(deep > 0)
+    np.testing.assert_array_equal(deep > 0, cheap > 0)
+    np.testing.assert_allclose(cheap[deep > 0], deep[deep > 0])
