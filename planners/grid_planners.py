@@ -76,10 +76,15 @@ class AStarOptions(GridOptions):
             whose cost is at most weight x the optimum.
         heuristic: "projection" (the lower-dimensional relaxation, see
             `relaxation_heuristic` with `projection_blocks`) or "zero" (then A* is Dijkstra).
+        reopen: re-open CLOSED nodes reached more cheaply. None (default): the thesis's
+            rule at weight 1, off for weight > 1, where re-expansions can multiply the work
+            (measured: shelf at 2 deg, weight 2, timed out at 300 s with re-opening) and the
+            weight x optimum bound holds without them since the heuristic is consistent.
     """
 
     weight: float = 1.0
     heuristic: str = "projection"
+    reopen: bool | None = None
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -417,7 +422,9 @@ class AStarPlanner(_LatticePlanner):
             h, hinfo = relaxation_heuristic(lat, ends.g0, projection_blocks(lat.shape), deadline)
             info.update(hinfo)
             info["h_start"] = float(h[ends.s0])
-        res = _run_search(lat, ends, budget, deadline, heuristic=h, weight=float(o.weight))
+        reopen = o.weight == 1 if o.reopen is None else bool(o.reopen)
+        info["reopen"] = reopen
+        res = _run_search(lat, ends, budget, deadline, heuristic=h, weight=float(o.weight), reopen=reopen)
         stats = {**_search_stats(res), **_lattice_stats(lat), **info,
                  "build_time_s": lat.stats["build_time_s"],
                  "search_time_s": res.search_time_s + info.get("heuristic_time_s", 0.0)}

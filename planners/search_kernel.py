@@ -194,13 +194,15 @@ def _push_start(start, start_cost, h, weight, nd, parent, state, hk, hv, pos, cn
 
 @njit(cache=True)
 def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
-         parent, state, hk, hv, pos, cnt, goal, max_exp, trace):
+         parent, state, hk, hv, pos, cnt, goal, max_exp, trace, reopen):
     """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done.
 
     ``nd[v] = (g[v], rate[v])``, or ``(g[v], rate[v], h[v])`` with a heuristic (``h`` is then
     the caller's array, used as a flag), side by side, so a relaxation touches one cache
     line per neighbour. The heap holds (key, node) pairs inline (hk, hv) with pos[node] its slot,
     so comparisons read contiguous memory; key = g, or g + weight * h with a heuristic.
+    ``reopen``: put a CLOSED node back on OPEN when a cheaper cost arrives (thesis step 3b);
+    when False, CLOSED nodes are final (weighted A* without re-expansions).
     ``trace`` is None or the tuple
     (sel, nchild, child, child_g, snap_state, snap_g, snap_parent, snap_close, closeseq).
     """
@@ -261,7 +263,7 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
                                 trace[2][t, kk] = u
                                 trace[3][t, kk] = ng
                                 trace[1][t] = kk + 1
-                        if ng < nd[u, 0]:
+                        if ng < nd[u, 0] and (reopen or state[u] != CLOSED):
                             ku = ng
                             push = True
                             if h is not None:
@@ -335,6 +337,7 @@ def search(
     max_expansions: int | None = None,
     trace: bool = False,
     chunk: int = DEFAULT_CHUNK,
+    reopen: bool = True,
 ) -> SearchResult:
     """Best-first search from ``start`` to ``goal`` on a stride graph.
 
@@ -352,6 +355,10 @@ def search(
         trace: record, after every expansion, the selected node, its children with their
             cost through it, and the OPEN / CLOSE lists (only for graphs of <= 4096 nodes).
         chunk: expansions between deadline checks.
+        reopen: re-open CLOSED nodes reached more cheaply (the thesis's rule; needed for
+            optimality under an inconsistent heuristic). False makes CLOSED final, which keeps
+            weighted A*'s cost within weight x optimum for a consistent heuristic (Likhachev,
+            Gordon and Thrun, ARA*, NIPS 2003) and avoids its re-expansions.
 
     Returns:
         :class:`SearchResult`.
@@ -418,7 +425,7 @@ def search(
                 break
             step = min(step, left)
         code = _run(nd, graph.edge_bits, graph.dir_offset, graph.dir_length, h, w, al, rk,
-                    parent, state, hk, hv, pos, cnt, int(goal), step, tr)
+                    parent, state, hk, hv, pos, cnt, int(goal), step, tr, bool(reopen))
         if code == _FOUND:
             status = "found"
             break
@@ -508,6 +515,7 @@ def warmup() -> float:
     allowed = np.ones(N, np.uint8)
     search(gr, 0, N - 1)
     search(gr, 0, N - 1, heuristic=h)
+    search(gr, 0, N - 1, heuristic=h, weight=2.0, reopen=False)
     search(gr, 0, N - 1, allowed=allowed)
     search(gr, 0, N - 1, heuristic=h, allowed=allowed)
     search(gr, 0, -1)

@@ -195,3 +195,22 @@ def test_bad_input_raises():
 
 def test_warmup_returns_seconds():
     assert warmup() >= 0.0
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_weighted_without_reopening_keeps_the_bound(seed):
+    """reopen=False: CLOSED is final, nothing is re-opened, and with a consistent heuristic
+    (exact cost-to-go, scaled down) the cost stays within weight x optimum."""
+    rng = np.random.default_rng(300 + seed)
+    g = random_graph(rng, (9, 8, 7), blocked=0.1)
+    A = explicit_csr(g)
+    start, goal = (int(x) for x in rng.integers(g.n_nodes, size=2))
+    to_goal = sp_dijkstra(A.T.tocsr(), directed=True, indices=goal)  # exact cost-to-go: consistent
+    if not np.isfinite(to_goal[start]):
+        return
+    h = 0.9 * to_goal  # scaled: still consistent
+    opt = search(g, start, goal).cost
+    for w in (1.5, 3.0):
+        res = search(g, start, goal, heuristic=h, weight=w, reopen=False)
+        assert res.found and res.reopened == 0
+        assert opt - 1e-9 <= res.cost <= w * opt + 1e-9
