@@ -252,11 +252,11 @@ def screenshot(
     run_dir: str | Path,
     out_png: str | Path,
     port: int | None = None,
-    settle_s: float = 3.0,
+    settle_s: float = 6.0,
     attribute: str | None = "static cost",
     all_planners: bool = True,
     problem: str | None = None,
-    width: int = 1500,
+    width: int = 1900,
     height: int = 900,
 ) -> Path:
     """Serve ``run_dir`` in Planner Arena and save a headless-Chromium screenshot of its first page.
@@ -295,6 +295,8 @@ def screenshot(
 
                 for b in driver.find_elements(By.CSS_SELECTOR, ".alert .btn-close"):
                     b.click()
+                if attribute:  # first, so that the redraws after the ticks below show it
+                    select_attribute(driver, attribute)
                 if all_planners:  # Planner Arena ticks only the first four
                     for box in driver.find_elements(
                         By.CSS_SELECTOR, "#performance-planners input[type=checkbox]"
@@ -302,8 +304,6 @@ def screenshot(
                         if not box.is_selected():
                             box.click()
                             time.sleep(0.3)
-                if attribute:
-                    select_attribute(driver, attribute)
                 time.sleep(settle_s)
                 out_png = Path(out_png)
                 out_png.parent.mkdir(parents=True, exist_ok=True)
