@@ -22,7 +22,7 @@ adapter, :class:`OmplPlanner`:
 - **Objective** ``static`` is the static torque objective of the lattice planners,
   integral of ||W tau_g(q)||^2 + length_weight over joint-space arc length, as a Python
   subclass of ``OptimizationObjective`` overriding ``motionCost`` with the exact closed form
-  of :meth:`Problem.segment_static_cost_exact` (a compiled copy, tested against it). A
+  of :meth:`Problem.segment_static_cost_exact` (the one compiled closed form, planners.static_cost). A
   subclass of ``StateCostIntegralObjective`` overriding ``stateCost`` would be silently
   ignored by ompl 2.0.1 (the planner optimises path length). ``length`` is OMPL's built-in
   ``PathLengthOptimizationObjective`` (no Python in the loop).
@@ -77,6 +77,9 @@ from planners.base import (
     register_planner,
 )
 from planners.problem import Problem
+from planners.static_cost import pair_weights as _pair_weights
+from planners.static_cost import segment_cost as _segment_cost_nb
+from planners.static_cost import segment_cost_py as _segment_cost_py
 
 try:  # the kernels below run as plain Python without numba, only slower
     import numba
@@ -97,46 +100,6 @@ _BOUND_TOL = 1e-12  # as Problem.in_bounds
 #
 # Plain functions of floats and tuples, compiled by numba when it is available. They read the
 # physics from arrays built by :class:`_ProblemKernels` out of the Problem and its PlanarArm.
-
-
-@_jit
-def _mean_cos(a: float, b: float) -> float:
-    """integral_0^1 cos(a + b s) ds = cos(a + b/2) sinc(b/2), stable at b = 0 (as Problem's)."""
-    h = 0.5 * b
-    if abs(h) > 1e-8:
-        return math.cos(a + h) * (math.sin(h) / h)
-    return math.cos(a + h) * (1.0 - h * h / 6.0)
-
-
-def _segment_cost_py(pair_weights: np.ndarray, length_weight: float, q: tuple[float, ...]) -> float:
-    """Exact static cost of the straight joint-space segment q[:n] -> q[n:], (N·m)^2·rad.
-
-    The closed form of :meth:`Problem.segment_static_cost_exact`: with phi_j linear along
-    the segment, ||W tau||^2 = sum_{j<=m} P_jm cos phi_j cos phi_m, and each product
-    integrates to a sum of two mean cosines. ``pair_weights`` is P (n, n), upper triangle.
-    """
-    n = len(q) // 2
-    length2 = 0.0
-    for j in range(n):
-        d = q[n + j] - q[j]
-        length2 += d * d
-    total = 0.0
-    a_j = 0.0  # phi_j at the start of the segment
-    e_j = 0.0  # phi_j at its end
-    for j in range(n):
-        a_j += q[j]
-        e_j += q[n + j]
-        a_m = a_j
-        e_m = e_j
-        for m in range(j, n):
-            if m > j:
-                a_m += q[m]
-                e_m += q[n + m]
-            # cos x cos y = (cos(x - y) + cos(x + y)) / 2
-            total += pair_weights[j, m] * (
-                _mean_cos(a_j - a_m, (e_j - e_m) - (a_j - a_m)) + _mean_cos(a_j + a_m, (e_j + e_m) - (a_j + a_m))
-            )
-    return (0.5 * total + length_weight) * math.sqrt(length2)
 
 
 def _point_segment_distance(cx: float, cy: float, ax: float, ay: float, bx: float, by: float) -> float:
@@ -251,7 +214,6 @@ if numba is not None:
     _point_box_sdf = _jit(_point_box_sdf)
     _segment_hits_box = _jit(_segment_hits_box)
     _links_clear = _jit(_links_clear)
-    _segment_cost_nb = _jit(_segment_cost_py)
     _motion_ok_nb = _jit(_motion_ok_py)
 
 
@@ -289,12 +251,7 @@ class _ProblemKernels:
         if not (self.resolution > 0):
             raise PlannerError(f"problem.motion_resolution_rad must be > 0, got {self.resolution!r}")
         self.length_weight = float(problem.length_weight)
-        # P_jm = k_j k_m sum_{i <= min(j, m)} w_i^2, doubled off the diagonal (Problem.segment_static_cost_exact)
-        cw = np.cumsum(np.asarray(problem.torque_weight, dtype=float) ** 2)
-        P = np.zeros((n, n))
-        for j in range(n):
-            for m in range(j, n):
-                P[j, m] = self.k[j] * self.k[m] * cw[j] * (1.0 if j == m else 2.0)
+        P = _pair_weights(self.k, problem.torque_weight)  # as Problem.segment_static_cost_exact
         self.pair_weights = P
         self.link_radius = float(problem.link_radius_m)
         circles, boxes, floors, others = [], [], [], []

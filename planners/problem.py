@@ -14,6 +14,7 @@ import numpy as np
 
 from dynamics.arm import PlanarArm
 from planners.obstacles import Box, Obstacle
+from planners.static_cost import pair_weights, segment_costs
 
 DEFAULT_COST_STEP_RAD = float(np.deg2rad(0.5))
 DEFAULT_MOTION_RESOLUTION_RAD = float(np.deg2rad(1.0))
@@ -236,26 +237,13 @@ class Problem:
         """The exact integral of c(q) ds along straight segments qa -> qb; (..., n) -> (...).
 
         With phi_j linear in the segment parameter, ||W tau||^2 is a sum of products of
-        cosines, integrated in closed form (DESIGN.md: "a closed form worth using").
+        cosines, integrated in closed form (:mod:`planners.static_cost`, DESIGN.md: "a closed
+        form worth using").
         """
         qa, qb = np.broadcast_arrays(np.asarray(qa, dtype=float), np.asarray(qb, dtype=float))
-        length = np.linalg.norm(qb - qa, axis=-1)
-        a = np.cumsum(qa, axis=-1)  # phi_j at s = 0
-        b = np.cumsum(qb, axis=-1) - a  # change of phi_j over the segment
-        k = self.arm.gravity_coefficients()
-        n = self.n
-        w2 = self.torque_weight**2
-        # ||W tau||^2 = sum_i w_i^2 (sum_{j>=i} k_j cos phi_j)^2 = sum_{j,l} K_jl cos phi_j cos phi_l,
-        # K_jl = k_j k_l sum_{i <= min(j,l)} w_i^2.
-        cw = np.cumsum(w2)
-        total = np.zeros(length.shape)
-        for j in range(n):
-            for m in range(j, n):
-                K = k[j] * k[m] * cw[min(j, m)] * (1.0 if j == m else 2.0)
-                # cos x cos y = (cos(x - y) + cos(x + y)) / 2
-                total += K * 0.5 * (_mean_cos(a[..., j] - a[..., m], b[..., j] - b[..., m])
-                                    + _mean_cos(a[..., j] + a[..., m], b[..., j] + b[..., m]))
-        return (total + self.length_weight) * length
+        P = pair_weights(self.arm.gravity_coefficients(), self.torque_weight)
+        qq = np.ascontiguousarray(np.concatenate([qa, qb], axis=-1).reshape(-1, 2 * self.n))
+        return segment_costs(P, float(self.length_weight), qq).reshape(qa.shape[:-1])
 
     def path_static_cost_exact(self, waypoints: np.ndarray) -> float:
         """Exact static objective of a polyline path (closed form per segment)."""
@@ -296,9 +284,4 @@ class Problem:
             f"static cost {self.path_static_cost(straight):.4g} (N·m)^2·rad"
         )
         return "\n".join(lines)
-
-
-def _mean_cos(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """integral_0^1 cos(a + b s) ds = cos(a + b/2) sinc(b/2), stable at b = 0."""
-    return np.cos(a + b / 2) * np.sinc(b / (2 * np.pi))
 
