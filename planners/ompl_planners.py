@@ -933,3 +933,24 @@ def motion_cost_call_times(problem: Problem, count: int = 20000, seed: int = 0) 
         return out
 
     return run()
+
+
+def warmup() -> float:
+    """Compile the numba kernels this module uses for 2- and 3-link arms (all obstacle kinds);
+    returns seconds. The runner calls it once per worker, so that JIT time is not charged to a
+    run's planning time; with numba's on-disk cache it is fast after the first time."""
+    from dynamics.arm import PlanarArm
+    from planners.obstacles import Box, Circle, Floor
+
+    t0 = time.perf_counter()
+    for n in (2, 3):
+        arm = PlanarArm([0.5] * n, [1.0] * n, 1.0)
+        problem = Problem(arm, q_min=-np.ones(n), q_max=np.ones(n), tau_max=np.full(n, 100.0),
+                          start=np.zeros(n), goal=np.full(n, 0.1),
+                          obstacles=(Circle((5.0, 5.0), 0.1), Box((4.0, 4.0), (4.5, 4.5)), Floor(-5.0)))
+        kernels = _ProblemKernels(problem)
+        q = (0.0,) * n + (0.1,) * n
+        kernels.segment_cost(q)
+        kernels.motion_ok(q)
+        problem.segment_static_cost_exact(problem.start, problem.goal)
+    return time.perf_counter() - t0
