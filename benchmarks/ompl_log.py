@@ -50,6 +50,7 @@ import numpy as np
 import pandas as pd
 
 from benchmarks.errors import LiftbenchError
+from benchmarks.report import is_scenario_field
 
 # liftbench's statuses (the planners' PlanStatus values, then the runner's), in enum order
 STATUS_ENUM: tuple[str, ...] = (
@@ -141,16 +142,6 @@ def _point_text(point: dict[str, Any]) -> str:
     return ",".join(f"{k}={_value_text(v)}" for k, v in point.items()).replace(" ", "")
 
 
-def _is_scenario_field(key: str) -> bool:
-    from benchmarks.scenarios import ScenarioError, resolve_field
-
-    try:
-        resolve_field(key)
-        return True
-    except ScenarioError:
-        return False
-
-
 def read_run_dir(run_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, Any]]:
     """runs.csv, progress.csv (checked against their declarations) and meta.json ({} when absent)."""
     from benchmarks.tables import check_run_dir
@@ -170,7 +161,7 @@ def read_run_dir(run_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[
 def experiments(runs: pd.DataFrame) -> list[Experiment]:
     """Split runs into OMPL experiments (see the module docstring), in table order."""
     sweeps = [json.loads(s) if isinstance(s, str) and s else {} for s in runs["sweep"]]
-    scen_fields = {k for d in sweeps for k in d if _is_scenario_field(k)}
+    scen_fields = {k for d in sweeps for k in d if is_scenario_field(k)}
     runs = runs.assign(_sweep=sweeps, _order=range(len(runs)))
     out: list[Experiment] = []
     groups: dict[tuple[str, str], list[int]] = {}
@@ -365,7 +356,7 @@ def _setup_text(exp: Experiment, meta: dict[str, Any]) -> str:
     try:
         from benchmarks.scenarios import load_scenario
 
-        scen_props = {k: v for k, v in exp.properties.items() if _is_scenario_field(k)}
+        scen_props = {k: v for k, v in exp.properties.items() if is_scenario_field(k)}
         lines.append(load_scenario(exp.scenario, overrides=scen_props or None).describe())
     except Exception:  # a scenario file that moved: the log still has the name and the point
         pass

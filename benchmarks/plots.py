@@ -22,7 +22,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.collections import LineCollection
 
+from benchmarks.report import RunData, load_run
 from dynamics.trajectory import Trajectory
 from planners.base import Plan, PlanStatus
 from planners.obstacles import Box, Circle, Floor
@@ -349,57 +350,6 @@ def animate_plan(
 
 
 # =========================================================================== run directories
-
-
-@dataclass
-class RunData:
-    """A run directory read back (tables checked against their declarations).
-
-    Attributes:
-        dir: the run directory.
-        runs: runs.csv; progress: progress.csv (empty frame when absent); summary: summary.csv or None.
-        meta: meta.json ({} when absent).
-        sweep: runs' sweep JSON expanded into columns (same index as runs).
-    """
-
-    dir: Path
-    runs: pd.DataFrame
-    progress: pd.DataFrame
-    summary: pd.DataFrame | None
-    meta: dict[str, Any]
-    sweep: pd.DataFrame = field(default_factory=pd.DataFrame)
-
-    @property
-    def sweep_fields(self) -> list[str]:
-        return list(self.sweep.columns)
-
-    def group_key(self, i: Any) -> tuple[str, str]:
-        """(scenario, sweep point text) of the run at index i."""
-        return str(self.runs.at[i, "scenario"]), _sweep_text(self.runs.at[i, "sweep"])
-
-
-def _sweep_text(s: Any) -> str:
-    try:
-        d = json.loads(s) if isinstance(s, str) and s else {}
-    except json.JSONDecodeError:
-        return str(s)
-    return ", ".join(f"{k}={v:g}" if isinstance(v, int | float) else f"{k}={v}" for k, v in d.items())
-
-
-def load_run(run_dir: str | Path) -> RunData:
-    """Read a run directory's tables (runs.csv required)."""
-    from benchmarks.tables import check_run_dir, sweep_frame
-
-    run_dir = Path(run_dir)
-    tables = check_run_dir(run_dir)
-    meta = {}
-    if (run_dir / "meta.json").exists():
-        try:
-            meta = json.loads((run_dir / "meta.json").read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError):
-            meta = {}
-    runs = tables["runs.csv"]
-    return RunData(run_dir, runs, tables["progress.csv"], tables.get("summary.csv"), meta, sweep_frame(runs))
 
 
 def load_plan(data: RunData, i: Any) -> Plan | None:

@@ -16,6 +16,7 @@ interval is Wilson's.
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import json
 import math
@@ -34,6 +35,7 @@ from benchmarks.tables import (
     SUMMARY_QUANTITIES,
     canonical_json,
     check_run_dir,
+    sweep_frame,
 )
 
 LATTICE_PLANNER = "dijkstra"
@@ -57,6 +59,19 @@ class RunData:
     runs: pd.DataFrame
     progress: pd.DataFrame
     summary: pd.DataFrame | None
+
+    @functools.cached_property
+    def sweep(self) -> pd.DataFrame:
+        """The runs' sweep JSON expanded into columns (same index as runs)."""
+        return sweep_frame(self.runs)
+
+    @property
+    def sweep_fields(self) -> list[str]:
+        return list(self.sweep.columns)
+
+    def group_key(self, i: Any) -> tuple[str, str]:
+        """(scenario, sweep point text) of the run at index i."""
+        return str(self.runs.at[i, "scenario"]), sweep_text(self.runs.at[i, "sweep"])
 
     @property
     def complete(self) -> bool:
@@ -97,7 +112,8 @@ def success_mask(runs: pd.DataFrame) -> pd.Series:
     return (runs["status"] == "exact") & valid
 
 
-def _is_scenario_field(key: str) -> bool:
+def is_scenario_field(key: str) -> bool:
+    """Is a sweep key a scenario field (else a planner option)?"""
     from benchmarks.scenarios import ScenarioError, resolve_field
 
     try:
@@ -114,7 +130,7 @@ def problem_keys(runs: pd.DataFrame) -> pd.Series:
     def key(scenario: str, sweep: str) -> str:
         if sweep not in cache:
             d = json.loads(sweep) if isinstance(sweep, str) and sweep else {}
-            cache[sweep] = canonical_json({k: v for k, v in d.items() if _is_scenario_field(k)})
+            cache[sweep] = canonical_json({k: v for k, v in d.items() if is_scenario_field(k)})
         return f"{scenario} {cache[sweep]}"
 
     return pd.Series([key(s, w) for s, w in zip(runs["scenario"], runs["sweep"], strict=True)],
@@ -272,7 +288,7 @@ def _blocks(summary: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
 
 def _row_label(row: pd.Series) -> str:
     d = json.loads(row["sweep"]) if row["sweep"] else {}
-    opt = {k: v for k, v in d.items() if not _is_scenario_field(k)}
+    opt = {k: v for k, v in d.items() if not is_scenario_field(k)}
     return row["label"] + (f" ({', '.join(f'{k}={v}' for k, v in opt.items())})" if opt else "")
 
 
