@@ -23,6 +23,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
+from abc import abstractmethod
 from dataclasses import dataclass
 from typing import Any
 
@@ -249,8 +250,9 @@ class _LatticePlanner(Planner):
         except _Failure as f:
             return Plan(status=f.status, message=f.message)
 
+    @abstractmethod
     def _solve(self, problem: Problem, budget: Budget, deadline: float) -> Plan:
-        raise NotImplementedError
+        """The planner's search, given a built problem and the absolute deadline."""
 
 
 def _run_search(lat: Lattice, ends: _Ends, budget: Budget, deadline: float, **kw: Any) -> SearchResult:

@@ -21,25 +21,12 @@ ANYTIME_PLUGIN = "liftbench_anytime_plugin"
 _CACHE: dict[str, Path] = {}
 
 
-def has_planner(name: str) -> bool:
-    from planners.base import PlannerError, planner_class
-
-    try:
-        planner_class(name)
-        return True
-    except PlannerError:
-        return False
-
-
 def tiny_suite() -> str:
     """The suite's TOML text."""
-    if has_planner("dijkstra"):
-        first = (
-            '[[planners]]\nlabel = "dijkstra@15deg"\nplanner = "dijkstra"\n'
-            "options = { resolution_deg = 15 }\n"
-        )
-    else:
-        first = '[[planners]]\nlabel = "straight"\nplanner = "test_straight"\n'
+    first = (
+        '[[planners]]\nlabel = "dijkstra@15deg"\nplanner = "dijkstra"\n'
+        "options = { resolution_deg = 15 }\n"
+    )
     return (
         f'name = "tiny-plots"\nscenarios = ["two-link"]\nseeds = 2\ntime_limit_s = 20\n'
         f'plugins = ["{PLUGIN}", "{ANYTIME_PLUGIN}"]\n{first}'

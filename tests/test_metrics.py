@@ -11,7 +11,7 @@ from scipy.integrate import quad
 from benchmarks.metrics import METRICS, evaluate
 from benchmarks.scenarios import load_scenario
 from dynamics import PlanarArm, Trajectory
-from planners.base import Budget, Plan, PlanStatus, UnknownPlannerError, get_planner
+from planners.base import Budget, Plan, PlanStatus, get_planner
 from planners.obstacles import Circle
 from planners.problem import Problem
 from planners.smoothing import smooth_plan
@@ -185,10 +185,7 @@ def test_static_cost_of_a_dijkstra_plan_equals_its_reported_cost():
     the evaluator's ruler subdivides every edge into pieces of at most cost_step_rad. The two agree
     to the trapezoid rule's error (here 6e-4 relative at the 5-degree default), and the evaluator's
     figure is the closer one to the exact closed-form integral."""
-    try:
-        planner = get_planner("dijkstra")
-    except UnknownPlannerError as exc:
-        pytest.skip(f"dijkstra planner not available yet: {exc}")
+    planner = get_planner("dijkstra")
     pb = load_scenario("two-link")
     plan = planner.plan(pb, Budget(time_limit_s=60))
     assert plan.solved, plan.message

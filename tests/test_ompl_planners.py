@@ -203,8 +203,6 @@ def test_torque_objective_is_used(thesis):
 
 @pytest.mark.parametrize("name", ["rrtconnect", "informed_rrtstar", "bitstar", "sorrtstar", "rrt"])
 def test_other_ompl_planners_run(thesis, name):
-    if name not in OMPL_PLANNERS:
-        pytest.skip(f"{name} not in these OMPL bindings")
     plan = get_planner(name).plan(thesis, Budget(time_limit_s=20.0, seed=3, max_iterations=200))
     check_solution(thesis, plan)
     assert plan.stats["ompl_planner"] == OMPL_PLANNERS[name].ompl_class

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from liftbench_tiny_run import has_planner, liftbench, tiny_run
+from liftbench_tiny_run import liftbench, tiny_run
 from PIL import Image
 
 from benchmarks import plots
@@ -128,7 +128,6 @@ def test_animation_has_the_expected_frames(data, tmp_path):
     assert frame_count(100.0, 15, 90) == 90 and frame_count(0.0, 15, 90) == 2
 
 
-@pytest.mark.skipif(not has_planner("dijkstra"), reason="the lattice planners are not installed")
 def test_plan_cli_plot_and_animate(tmp_path):
     proc = liftbench(
         "plan",
@@ -154,7 +153,6 @@ def test_show_plot_still_works(tmp_path):
     assert _png_size(p)[0] > 300
 
 
-@pytest.mark.skipif(not has_planner("dijkstra"), reason="the lattice planners are not installed")
 def test_lattice_search_picture(tmp_path):
     problem = load_scenario("thesis-lift")
     d = plots.lattice_search(problem, 15.0, "dijkstra")

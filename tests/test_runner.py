@@ -34,16 +34,6 @@ STATUSES = {"exact", "approximate", "failed", "timeout", "invalid_start", "inval
             "memory_exceeded"}
 
 
-def _has_planner(name: str) -> bool:
-    from planners.base import PlannerError, planner_class
-
-    try:
-        planner_class(name)
-        return True
-    except PlannerError:
-        return False
-
-
 def cli(*args: str, cwd: Path, env: dict | None = None, timeout: float = 300, check: bool = True):
     exe = Path(sys.executable).with_name("liftbench")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "benchmarks.cli"]
@@ -63,12 +53,8 @@ def deterministic(df: pd.DataFrame, drop: tuple[str, ...] = ()) -> pd.DataFrame:
 
 # ---------------------------------------------------------------- the tiny suite, once per module
 
-if _has_planner("dijkstra"):
-    TINY_PLANNERS = ('[[planners]]\nlabel = "dijkstra@15deg"\nplanner = "dijkstra"\noptions = { resolution_deg = 15 }\n'
-                     '[[planners]]\nlabel = "detour"\nplanner = "test_detour"\n')
-else:  # until the lattice planners exist
-    TINY_PLANNERS = ('[[planners]]\nplanner = "test_straight"\n'
-                     '[[planners]]\nlabel = "detour"\nplanner = "test_detour"\n')
+TINY_PLANNERS = ('[[planners]]\nlabel = "dijkstra@15deg"\nplanner = "dijkstra"\noptions = { resolution_deg = 15 }\n'
+                 '[[planners]]\nlabel = "detour"\nplanner = "test_detour"\n')
 
 TINY = f"""
 name = "tiny"

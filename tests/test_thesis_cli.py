@@ -8,14 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from liftbench_tiny_run import has_planner, liftbench
+from liftbench_tiny_run import liftbench
 from PIL import Image
 
 from benchmarks import thesis
 from dynamics.arm import PlanarArm
 
 DATA = Path(__file__).resolve().parent / "data"
-needs_grid = pytest.mark.skipif(not has_planner("dijkstra"), reason="the lattice planners are not installed")
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +24,6 @@ def out(tmp_path_factory) -> tuple[Path, str]:
     return d / "thesis", proc.stdout
 
 
-@needs_grid
 def test_thesis_command_writes_its_tables_and_figures(out):
     d, stdout = out
     names = {p.name for p in d.iterdir()}
@@ -49,7 +47,6 @@ def test_thesis_command_writes_its_tables_and_figures(out):
     assert "selected S 1 2 3 4 5 6 7 G; path S -> 3 -> G, cost 2" in stdout
 
 
-@needs_grid
 def test_3x3_trace_equals_the_thesis_table_list_by_list(out):
     expected = json.loads((DATA / "dijkstra_3x3.json").read_text())
     got = thesis.dijkstra_3x3_trace()
