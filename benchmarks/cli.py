@@ -19,10 +19,10 @@ COMMANDS = {
     "show": "benchmarks.commands:cmd_show",
     "plan": "benchmarks.commands:cmd_plan",
     "run": "benchmarks.runner:cmd_run",
-    "report": "benchmarks.report:cmd_report",
-    "thesis": "benchmarks.thesis:cmd_thesis",
-    "perf": "benchmarks.perf:cmd_perf",
-    "arena": "benchmarks.arena:cmd_arena",
+    "report": "benchmarks.report.summary:cmd_report",
+    "thesis": "benchmarks.report.thesis:cmd_thesis",
+    "perf": "benchmarks.perf.command:cmd_perf",
+    "arena": "benchmarks.report.arena:cmd_arena",
 }
 
 

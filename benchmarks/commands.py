@@ -54,7 +54,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     problem = load_scenario(args.scenario)
     print(problem.describe())
     if args.plot:
-        from benchmarks.plots import plot_problem
+        from benchmarks.report.arm_plots import plot_problem
 
         plot_problem(problem, args.plot)
         print(f"wrote {args.plot}")
@@ -113,12 +113,12 @@ def cmd_plan(args: argparse.Namespace) -> int:
             keys = [k for k in ("static_cost", "dynamic_cost_N2m2s", "toppra_duration_s", "valid") if k in m]
             print("  evaluated: " + "   ".join(f"{k} {_fmt(m[k])}" for k in keys))
     if args.plot and plan.solved:
-        from benchmarks.plots import plot_plan_strobe
+        from benchmarks.report.arm_plots import plot_plan_strobe
 
         plot_plan_strobe(problem, {plan.planner: plan}, args.plot)
         print(f"wrote {args.plot}", file=sys.stderr if args.json else sys.stdout)
     if args.animate and plan.solved:
-        from benchmarks.plots import animate_plan
+        from benchmarks.report.animation import animate_plan
 
         animate_plan(problem, plan, args.animate)
         print(f"wrote {args.animate}", file=sys.stderr if args.json else sys.stdout)

@@ -5,7 +5,7 @@ started with ``subprocess``, talking to the runner over a socket pair), each run
 at a time, and a watchdog in the runner:
 
 - a worker imports the planners once when it starts and does the JIT warm-up
-  (``planners.search_kernel.warmup()`` when the suite has a lattice planner, and the
+  (``planners.grid.lattice.warmup()`` when the suite has a lattice planner, and the
   ``warmup()`` of any suite planner's module that has one), measured apart and reported in
   ``meta.json``, so that no run's ``time_s`` pays for compilation (``LIFTBENCH_WARMUP=0``
   skips it);
@@ -777,7 +777,7 @@ class RunWriter:
 
 def finalize(run_dir: Path, runs: list[RunSpec]) -> None:
     """All runs done: fill optimality_gap, rewrite runs.csv / progress.csv in suite order, write the summary."""
-    from benchmarks.report import fill_optimality_gap, load_run, summary_table, write_summary_md
+    from benchmarks.report.summary import fill_optimality_gap, load_run, summary_table, write_summary_md
     from benchmarks.tables import SUMMARY_COLUMNS
 
     run_dir = Path(run_dir)
@@ -859,7 +859,7 @@ def _hms(s: float) -> str:
 def warmup_modules(suite: Suite) -> tuple[str, ...]:
     """Modules whose ``warmup()`` each worker calls once before its first run.
 
-    ``planners.search_kernel`` when the suite has a lattice planner, and the module of every
+    ``planners.grid.lattice`` (kernel and lattice helpers) when the suite has a lattice planner, and the module of every
     planner in the suite (those that define a ``warmup()``). ``LIFTBENCH_WARMUP=0`` turns the
     warm-up off (the first run of each worker then pays for JIT compilation).
     """
@@ -868,7 +868,7 @@ def warmup_modules(suite: Suite) -> tuple[str, ...]:
     from planners.base import planner_class
 
     classes = [planner_class(e.planner) for e in suite.planners]
-    mods = ["planners.search_kernel"] if any(c.needs_lattice for c in classes) else []
+    mods = ["planners.grid.lattice"] if any(c.needs_lattice for c in classes) else []
     mods += [c.__module__ for c in classes]
     return tuple(dict.fromkeys(mods))
 
@@ -1016,7 +1016,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = args.resume or args.out
     run_dir = run_suite(suite, out_dir=out, jobs=args.jobs, dask=args.dask, resume=bool(args.resume),
                         force=bool(getattr(args, "force", False)))
-    from benchmarks.report import format_summary, load_run
+    from benchmarks.report.summary import format_summary, load_run
 
     print()
     print(format_summary(load_run(run_dir)))

@@ -16,8 +16,8 @@ import numpy as np
 
 from benchmarks.errors import LiftbenchError
 from dynamics.arm import PlanarArm
-from planners.obstacles import Box, Circle, Floor
 from planners.problem import DEFAULT_COST_STEP_RAD, DEFAULT_MOTION_RESOLUTION_RAD, Problem
+from planners.problem.obstacles import Box, Circle, Floor
 
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 

@@ -34,8 +34,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dynamics.paths import JointPath
-from planners.base import Plan, PlannerOptionError
 from planners.bspline import BSplineCurve
+from planners.plan import Plan, PlannerOptionError
 
 if TYPE_CHECKING:
     from planners.problem import Problem

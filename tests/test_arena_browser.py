@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from liftbench_tiny_run import TESTS, tiny_run
 
-from benchmarks import arena
+from benchmarks.report import arena
 
 pytestmark = pytest.mark.browser
 

@@ -13,8 +13,8 @@ from benchmarks.scenarios import load_scenario
 from dynamics.timing import fixed_duration_trajectory
 from planners import Budget, PlannerOptionError, PlanStatus, get_planner, planner_info
 from planners.base import UnknownPlannerError
-from planners.collocation import CollocationPlanner, collocation_timings
-from planners.obstacles import Box, Circle, Floor
+from planners.optimisation.collocation import CollocationPlanner, collocation_timings
+from planners.problem.obstacles import Box, Circle, Floor
 
 SCENARIOS = ("two-link", "thesis-lift")
 #: small N keeps the default run short; the default N = 50 runs in the slow tests

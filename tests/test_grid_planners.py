@@ -17,9 +17,8 @@ from scipy.sparse.csgraph import dijkstra as sp_dijkstra
 from benchmarks.scenarios import list_scenarios, load_scenario
 from dynamics.arm import PlanarArm
 from planners import Budget, PlannerOptionError, PlanStatus, get_planner
-from planners.lattice import build_lattice, direction_steps, lattice_shape
+from planners.grid.lattice import build_lattice, direction_steps, lattice_shape, warmup
 from planners.problem import Problem
-from planners.search_kernel import warmup
 
 STAT_KEYS = ("expanded", "generated", "reopened", "lattice_nodes", "valid_fraction", "search_bytes",
              "build_time_s", "search_time_s")

@@ -12,8 +12,8 @@ from benchmarks.metrics import METRICS, evaluate
 from benchmarks.scenarios import load_scenario
 from dynamics import PlanarArm, Trajectory
 from planners.base import Budget, Plan, PlanStatus, get_planner
-from planners.obstacles import Circle
 from planners.problem import Problem
+from planners.problem.obstacles import Circle
 from planners.smoothing import smooth_plan
 
 L, m, M = 0.5, 2.0, 1.0  # one link: length m, mass kg, payload kg
@@ -181,7 +181,7 @@ def test_smoothed_plan_is_scored_on_raw_and_smoothed_paths():
 
 
 def test_static_cost_of_a_dijkstra_plan_equals_its_reported_cost():
-    """dijkstra reports the lattice objective, one trapezoid per edge (planners/grid_planners.py);
+    """dijkstra reports the lattice objective, one trapezoid per edge (planners/grid/grid_planners.py);
     the evaluator's ruler subdivides every edge into pieces of at most cost_step_rad. The two agree
     to the trapezoid rule's error (here 6e-4 relative at the 5-degree default), and the evaluator's
     figure is the closer one to the exact closed-form integral."""

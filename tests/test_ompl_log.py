@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 from liftbench_tiny_run import liftbench, tiny_run
 
-from benchmarks import ompl_log
+from benchmarks.report import ompl_log
 from benchmarks.tables import read_table
 
 

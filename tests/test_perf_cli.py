@@ -7,11 +7,12 @@ import csv
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-from benchmarks import perf
 from benchmarks.errors import LiftbenchError
+from benchmarks.perf import command, grid, suite, targets
 
 
 def test_perf_grid_quick_json(tmp_path):
@@ -65,7 +66,7 @@ def test_all_iterates_over_the_sections(monkeypatch, tmp_path, capsys):
         calls.append(("b", quick))
         return [{"section": "b", "case": "y", "other": "z"}]
 
-    monkeypatch.setattr(perf, "SECTIONS", {"a": "m:a", "b": "m:b", "gone": "no_such_module:f"})
+    monkeypatch.setattr(command, "SECTIONS", {"a": "m:a", "b": "m:b", "gone": "no_such_module:f"})
     table = {"a": fake_a, "b": fake_b}
 
     def lookup(name):
@@ -73,10 +74,10 @@ def test_all_iterates_over_the_sections(monkeypatch, tmp_path, capsys):
             return table[name]
         raise LiftbenchError(f"perf section {name!r} is not available")
 
-    monkeypatch.setattr(perf, "section_function", lookup)
+    monkeypatch.setattr(command, "section_function", lookup)
     out = tmp_path / "p.csv"
     args = argparse.Namespace(what="all", json=True, quick=True, out=str(out))
-    assert perf.cmd_perf(args) == 0
+    assert command.cmd_perf(args) == 0
     assert calls == [("a", True), ("b", True)]
     data = json.loads(capsys.readouterr().out)
     assert [r["section"] for r in data["rows"]] == ["a", "b"]
@@ -86,12 +87,12 @@ def test_all_iterates_over_the_sections(monkeypatch, tmp_path, capsys):
     assert list(rows[0]) == ["section", "case", "value", "other"]
     # a single unavailable section is an error, not a skip
     with pytest.raises(LiftbenchError):
-        perf.cmd_perf(argparse.Namespace(what="gone", json=False, quick=True, out=None))
+        command.cmd_perf(argparse.Namespace(what="gone", json=False, quick=True, out=None))
 
 
 def test_unknown_section_is_a_clear_error():
     with pytest.raises(LiftbenchError, match="sections"):
-        perf.section_function("nope")
+        command.section_function("nope")
 
 
 # ----------------------------------------------------------------------------- derived figures
@@ -114,16 +115,16 @@ def test_scaling_fit_recovers_a_power_law_and_plots(tmp_path):
     rows = _grid_rows({"liftbench-dijkstra": [2e-7 * n**1.1 for n in nodes],
                        "scipy-shared": [1e-6 * n**1.0 for n in nodes],
                        "networkx": [3e-5 * nodes[0] ** 1.2, None, None]}, nodes, [10.0, 5.0, 2.0])
-    fits = {f["implementation"]: f for f in perf.scaling_fits(rows)}
+    fits = {f["implementation"]: f for f in grid.scaling_fits(rows)}
     assert set(fits) == {"liftbench-dijkstra", "scipy-shared"}  # networkx: one point, no fit
     assert fits["liftbench-dijkstra"]["exponent"] == pytest.approx(1.1, abs=1e-9)
     assert fits["liftbench-dijkstra"]["coefficient_s"] == pytest.approx(2e-7, rel=1e-6)
     assert fits["scipy-shared"]["exponent"] == pytest.approx(1.0, abs=1e-9)
     assert fits["scipy-shared"]["resolutions_deg"] == [10.0, 5.0, 2.0]
-    out = perf.plot_scaling(rows + list(fits.values()), tmp_path / "s.png")
+    out = grid.plot_scaling(rows + list(fits.values()), tmp_path / "s.png")
     assert out == tmp_path / "s.png" and out.stat().st_size > 1000
-    assert "fitted exponent" in perf.format_rows(rows + list(fits.values()))
-    assert perf.scaling_plot_path(perf.Path("results/perf.csv")) == perf.Path("results/perf_scaling.png")
+    assert "fitted exponent" in command.format_rows(rows + list(fits.values()))
+    assert command.scaling_plot_path(Path("results/perf.csv")) == Path("results/perf_scaling.png")
 
 
 def test_targets_are_judged_on_the_rows():
@@ -140,7 +141,7 @@ def test_targets_are_judged_on_the_rows():
         {"section": "rrt", "case": "ompl-defaults:equal-time", "objective": "static", "ratio_vs_length": 0.6},
         {"section": "suite", "case": "x", "status": "ok", "wall_time_s": 250.0, "runs": 3},
     ]
-    t = {r["case"]: r for r in perf.perf_targets(rows)}
+    t = {r["case"]: r for r in targets.perf_targets(rows)}
     assert all(r["section"] == "targets" for r in t.values())
     assert t["dijkstra end to end vs scipy-shared @2deg (strict)"]["met"] is True
     assert t["dijkstra end to end vs networkx @5deg"]["met"] is True
@@ -153,10 +154,10 @@ def test_targets_are_judged_on_the_rows():
     assert t["RRT* torque / path-length iterations/s (ompl-defaults, equal-time)"]["met"] is True
     assert t["RRT* torque / path-length iterations/s (k_nearest=False, equal-time)"]["met"] is None
     assert t["default suite wall time, --jobs 2 (s)"]["met"] is True
-    text = perf.format_targets(list(t.values()))
+    text = targets.format_targets(list(t.values()))
     assert "MISSED" in text and "not measured" in text
     # targets only for the sections that ran
-    assert {r["of_section"] for r in perf.perf_targets(rows[3:4])} == {"dynamics"}
+    assert {r["of_section"] for r in targets.perf_targets(rows[3:4])} == {"dynamics"}
 
 
 # ----------------------------------------------------------------------------- the other sections, tiny sizes
@@ -166,14 +167,14 @@ def test_perf_suite_is_a_choice_and_skipped_when_quick():
     from benchmarks.cli import build_parser
 
     assert build_parser().parse_args(["perf", "suite"]).what == "suite"
-    rows = perf.perf_suite(quick=True)
+    rows = suite.perf_suite(quick=True)
     assert len(rows) == 1 and rows[0]["status"].startswith("skipped")
-    assert "suite" in perf.SECTIONS and list(perf.SECTIONS)[-1] == "suite"
+    assert "suite" in command.SECTIONS and list(command.SECTIONS)[-1] == "suite"
 
 
 def test_perf_dynamics_quick():
     pytest.importorskip("pinocchio")
-    from benchmarks.perf_dynamics import format_dynamics, perf_dynamics
+    from benchmarks.perf.dynamics import format_dynamics, perf_dynamics
 
     rows = perf_dynamics(quick=True)
     assert {(r["case"], r["size"]) for r in rows} == {(c, s) for c in ("static_torques", "inverse_dynamics")
@@ -186,7 +187,7 @@ def test_perf_dynamics_quick():
 
 def test_perf_rrt_quick():
     pytest.importorskip("ompl")
-    from benchmarks.perf_rrt import format_rrt, perf_rrt
+    from benchmarks.perf.rrt import format_rrt, perf_rrt
 
     rows = perf_rrt(quick=True)
     cases = {(r["case"], r["objective"]) for r in rows}
@@ -209,7 +210,7 @@ def test_perf_rrt_quick():
 
 
 def test_perf_toppra_quick():
-    from benchmarks.perf_toppra import QUICK_GRIDPOINTS, format_toppra, perf_toppra
+    from benchmarks.perf.toppra import QUICK_GRIDPOINTS, format_toppra, perf_toppra
 
     rows = perf_toppra(quick=True)
     assert [(r["gridpoints"], r["implementation"]) for r in rows] == [
@@ -229,7 +230,7 @@ def test_perf_toppra_quick():
 
 def test_perf_collocation_quick():
     pytest.importorskip("casadi")
-    from benchmarks.perf_collocation import format_collocation, perf_collocation
+    from benchmarks.perf.collocation import format_collocation, perf_collocation
 
     rows = perf_collocation(quick=True)
     runs = {r["run"] for r in rows}

@@ -11,8 +11,8 @@ import pytest
 from liftbench_tiny_run import liftbench, tiny_run
 from PIL import Image
 
-from benchmarks import plots
-from benchmarks.animation import frame_count
+from benchmarks.report import animation, arm_plots, run_plots, search_plots, summary
+from benchmarks.report.animation import frame_count
 from benchmarks.scenarios import load_scenario
 
 
@@ -23,7 +23,7 @@ def run_dir(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def data(run_dir):
-    return plots.load_run(run_dir)
+    return summary.load_run(run_dir)
 
 
 def _png_size(path: Path) -> tuple[int, int]:
@@ -33,7 +33,7 @@ def _png_size(path: Path) -> tuple[int, int]:
 
 
 def test_plot_run_writes_every_figure(run_dir, tmp_path):
-    written = plots.plot_run(run_dir, "png", out_dir=tmp_path)
+    written = run_plots.plot_run(run_dir, "png", out_dir=tmp_path)
     names = {p.name for p in written}
     expected = {
         "cost_time.png",
@@ -60,15 +60,15 @@ def test_plot_run_writes_every_figure(run_dir, tmp_path):
 
 
 def test_svg_and_pdf_on_request(data, tmp_path):
-    svg = plots.plot_cost_time(data, tmp_path / "c.svg")
+    svg = run_plots.plot_cost_time(data, tmp_path / "c.svg")
     root = ET.parse(svg).getroot()
     assert root.tag.endswith("svg")
     text = svg.read_text()
     assert "planning time (s)" in text or "planning" in text
-    pdf = plots.plot_success(data, tmp_path / "s.pdf")
+    pdf = run_plots.plot_success(data, tmp_path / "s.pdf")
     assert pdf.read_bytes()[:5] == b"%PDF-"
     with pytest.raises(ValueError, match="format"):
-        plots.plot_run(data.dir, "jpg", out_dir=tmp_path)
+        run_plots.plot_run(data.dir, "jpg", out_dir=tmp_path)
 
 
 def test_progress_curves_follow_progress_csv(data):
@@ -77,7 +77,7 @@ def test_progress_curves_follow_progress_csv(data):
     ids = list(det["run_id"])
     c = det["planner_cost"].to_numpy(dtype=float)
     grid = np.array([0.0005, 0.0015, 0.002, 0.5])
-    curves = plots.progress_curves(data, ids, grid)
+    curves = run_plots.progress_curves(data, ids, grid)
     assert np.all(np.isnan(curves[:, 0]))
     np.testing.assert_allclose(curves[:, 1], 2 * c)
     np.testing.assert_allclose(curves[:, 2], c)
@@ -86,17 +86,17 @@ def test_progress_curves_follow_progress_csv(data):
 
 def test_plans_from_paths_and_their_trajectory_match_the_evaluator(data):
     """The figures' trajectory is the evaluator's fixed-T law: same peak torques as runs.csv."""
-    reps = plots.representative_runs(data, ("two-link", "payload_kg=2"))
+    reps = run_plots.representative_runs(data, ("two-link", "payload_kg=2"))
     assert set(reps) == set(data.runs["label"])
     for label, i in reps.items():
         row = data.runs.loc[i]
-        plan = plots.load_plan(data, i)
+        plan = run_plots.load_plan(data, i)
         assert plan is not None and plan.solved and plan.planner == label
         assert len(plan.waypoints) == row["n_waypoints"]
-        problem = plots.run_problem(data, i)
+        problem = run_plots.run_problem(data, i)
         assert problem.arm.payload == pytest.approx(2.0)
         np.testing.assert_allclose(plan.waypoints[0], problem.start, atol=1e-12)
-        traj = plots.plan_trajectory(problem, plan, samples=801)
+        traj = arm_plots.plan_trajectory(problem, plan, samples=801)
         assert traj.times[0] == 0 and traj.times[-1] == pytest.approx(problem.duration_s)
         np.testing.assert_allclose(traj.qd[[0, -1]], 0, atol=1e-9)
         peak = np.abs(traj.tau).max(axis=0)
@@ -109,22 +109,22 @@ def test_sample_trajectory_interpolates():
     t = np.array([0.0, 1.0, 2.0])
     q = np.array([[0.0, 1.0], [1.0, 3.0], [2.0, 5.0]])
     traj = Trajectory(t, q, q * 0, q * 0, 10 * q)
-    qs, taus = plots.sample_trajectory(traj, np.array([0.5, 1.5, 9.0]))
+    qs, taus = arm_plots.sample_trajectory(traj, np.array([0.5, 1.5, 9.0]))
     np.testing.assert_allclose(qs, [[0.5, 2.0], [1.5, 4.0], [2.0, 5.0]])
     np.testing.assert_allclose(taus, 10 * qs)
 
 
 def test_animation_has_the_expected_frames(data, tmp_path):
-    i = plots.representative_runs(data, ("two-link", "payload_kg=0"))["detour"]
-    problem, plan = plots.run_problem(data, i), plots.load_plan(data, i)
-    gif = plots.animate_plan(problem, plan, tmp_path / "lift.gif", fps=8)
+    i = run_plots.representative_runs(data, ("two-link", "payload_kg=0"))["detour"]
+    problem, plan = run_plots.run_problem(data, i), run_plots.load_plan(data, i)
+    gif = animation.animate_plan(problem, plan, tmp_path / "lift.gif", fps=8)
     n = frame_count(problem.duration_s, 8, 90)
     assert n == round(problem.duration_s * 8) + 1
     with Image.open(gif) as im:
         assert im.format == "GIF" and im.n_frames == n
         assert im.size[0] > 500
     with pytest.raises(ValueError, match="GIF"):
-        plots.animate_plan(problem, plan, tmp_path / "lift.png")
+        animation.animate_plan(problem, plan, tmp_path / "lift.png")
     assert frame_count(100.0, 15, 90) == 90 and frame_count(0.0, 15, 90) == 2
 
 
@@ -149,21 +149,21 @@ def test_plan_cli_plot_and_animate(tmp_path):
 
 
 def test_show_plot_still_works(tmp_path):
-    p = plots.plot_problem(load_scenario("shelf"), tmp_path / "shelf.png")
+    p = arm_plots.plot_problem(load_scenario("shelf"), tmp_path / "shelf.png")
     assert _png_size(p)[0] > 300
 
 
 def test_lattice_search_picture(tmp_path):
     problem = load_scenario("thesis-lift")
-    d = plots.lattice_search(problem, 15.0, "dijkstra")
-    a = plots.lattice_search(problem, 15.0, "astar")
+    d = search_plots.lattice_search(problem, 15.0, "dijkstra")
+    a = search_plots.lattice_search(problem, 15.0, "astar")
     assert d.result.found and a.result.found
     assert d.result.expanded == d.plan.stats["expanded"]
     assert a.result.cost == pytest.approx(d.result.cost, rel=1e-9)
     # A* touches no more of the lattice than Dijkstra; cost-to-come is 0 nowhere but near the start
     assert np.isfinite(a.result.g).sum() <= np.isfinite(d.result.g).sum()
     assert d.result.g[d.result.path[0]] == pytest.approx(d.result.g.min())
-    p = plots.plot_lattice_search(
+    p = search_plots.plot_lattice_search(
         problem, tmp_path / "lattice.png", resolution_deg=15.0, planners=("dijkstra", "astar"), slices=3
     )
     w, h = _png_size(p)

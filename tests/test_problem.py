@@ -8,8 +8,8 @@ from scipy.integrate import quad
 
 from benchmarks.scenarios import load_scenario
 from dynamics import PlanarArm
-from planners.obstacles import Box, Circle, Floor
 from planners.problem import Problem
+from planners.problem.obstacles import Box, Circle, Floor
 
 
 def brute_segment_distance(ob, a, b, samples=20001):

@@ -9,8 +9,8 @@ import pytest
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra as sp_dijkstra
 
-from planners.lattice import direction_steps
-from planners.search_kernel import CLOSED, StrideGraph, search, tiny_grid_graph, warmup
+from planners.grid.lattice import direction_steps
+from planners.grid.search_kernel import CLOSED, StrideGraph, search, tiny_grid_graph, warmup
 
 
 def random_graph(rng: np.random.Generator, shape: tuple[int, ...], blocked: float,

@@ -12,7 +12,7 @@ import pytest
 from scipy import stats as sps
 
 from benchmarks.errors import SuiteError
-from benchmarks.report import fill_optimality_gap, summary_table
+from benchmarks.report.summary import fill_optimality_gap, summary_table
 from benchmarks.stats import median_ci, median_ci_rank, wilson_interval
 from benchmarks.suites import (
     list_suites,

@@ -11,7 +11,7 @@ import pytest
 from liftbench_tiny_run import liftbench
 from PIL import Image
 
-from benchmarks import thesis
+from benchmarks.report import thesis
 from dynamics.arm import PlanarArm
 
 DATA = Path(__file__).resolve().parent / "data"

@@ -10,7 +10,7 @@ import pytest
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra as sp_dijkstra
 
-from planners.grid2d import grid_graph, grid_search, thesis_3x3, thesis_figure_data, thesis_figure_grid
+from planners.grid.grid2d import grid_graph, grid_search, thesis_3x3, thesis_figure_data, thesis_figure_grid
 
 GOLDEN = json.loads((Path(__file__).parent / "data" / "dijkstra_3x3.json").read_text())
 

@@ -18,8 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from planners.lattice import direction_steps
-from planners.search_kernel import CLOSED, NEW, StrideGraph, search
+from planners.grid.lattice import direction_steps
+from planners.grid.search_kernel import CLOSED, NEW, StrideGraph, search
 
 #: Figure 2.3 as printed: the label of each cell, row by row.
 THESIS_3X3_ROWS = (("S", "1", "4"), ("2", "3", "6"), ("5", "7", "G"))

@@ -47,9 +47,10 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from planners.obstacles import Box, Circle, Floor
+from planners.grid import search_kernel
+from planners.grid.search_kernel import StrideGraph
 from planners.problem import Problem
-from planners.search_kernel import StrideGraph
+from planners.problem.obstacles import Box, Circle, Floor
 
 CONNECTIVITIES = ("full", "axis")
 MAX_LATTICE_NODES = 400_000_000
@@ -110,7 +111,7 @@ class Lattice:
         valid: (N,) uint8, 1 for evaluated valid nodes.
         evaluated: (N,) uint8, 1 for nodes whose data has been computed.
         rate: (N,) float64 node cost rate c(q), (N·m)^2 (0 where not evaluated or invalid).
-        edge_bits: (N, ceil(D/8)) uint8 edge validity (see :class:`planners.search_kernel.StrideGraph`).
+        edge_bits: (N, ceil(D/8)) uint8 edge validity (see :class:`planners.grid.search_kernel.StrideGraph`).
         edge_check: "lipschitz" or "dense" (see the module docstring).
         stats: figures of the build (seconds, certified and densely checked edges).
     """
@@ -618,8 +619,19 @@ def mark_boxes(shape, cells, w, out):
                 break
 
 
+def warmup() -> float:
+    """Compile (or load from numba's cache) the search kernel and the lattice's helpers; returns seconds.
+
+    Call once before timing the lattice planners, so that JIT compilation is not counted as planning.
+    """
+    t0 = time.perf_counter()
+    search_kernel.warmup()
+    warmup_helpers()
+    return time.perf_counter() - t0
+
+
 def warmup_helpers() -> None:
-    """Compile the lattice's numba helpers on a tiny input (called by search_kernel.warmup)."""
+    """Compile the lattice's numba helpers on a tiny input (part of :func:`warmup`)."""
     shape = np.array([3, 3], dtype=np.int64)
     steps = direction_steps(2)
     offs = steps @ np.array([3, 1])

@@ -5,7 +5,7 @@ a benchmark database made by OMPL's own log parser: box plots of any attribute p
 progress curves of anytime planners, regressions across versions. This command
 
 1. writes the run directory's OMPL logs and database (``DIR/arena/benchmark.*.log`` and
-   ``DIR/arena/benchmark.db``) through :mod:`benchmarks.ompl_log` and ``ompl.tools``;
+   ``DIR/arena/benchmark.db``) through :mod:`benchmarks.report.ompl_log` and ``ompl.tools``;
 2. starts Planner Arena on it, bound to 127.0.0.1:P, in a child process (the ``plannerarena``
    console script always serves port 8888, so the child calls Planner Arena's own ``run_app``
    path with the port given; the database is passed, as Planner Arena expects, in the
@@ -50,7 +50,7 @@ def prepare_database(run_dir: str | Path, out_dir: str | Path | None = None) -> 
     Raises:
         LiftbenchError: when OMPL's parser reports anything but its routine lines.
     """
-    from benchmarks.ompl_log import write_ompl_database
+    from benchmarks.report.ompl_log import write_ompl_database
 
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -99,7 +99,7 @@ def start_server(database: str | Path, port: int, log: str | Path | None = None)
     out = open(log, "w", encoding="utf-8") if log is not None else subprocess.DEVNULL
     try:
         return subprocess.Popen(
-            [sys.executable, "-m", "benchmarks.arena", "--serve", "--port", str(port)],
+            [sys.executable, "-m", "benchmarks.report.arena", "--serve", "--port", str(port)],
             env=env,
             stdout=out,
             stderr=subprocess.STDOUT,
@@ -261,7 +261,7 @@ def screenshot(
 ) -> Path:
     """Serve ``run_dir`` in Planner Arena and save a headless-Chromium screenshot of its first page.
 
-    ``python -m benchmarks.arena screenshot RUN_DIR OUT.png [--port P] [--problem NAME]`` (the
+    ``python -m benchmarks.report.arena screenshot RUN_DIR OUT.png [--port P] [--problem NAME]`` (the
     README's picture): the performance tab with ``attribute`` selected (None: Planner Arena's
     default, time), every planner ticked (Planner Arena ticks the first four), the citation banner
     dismissed, and ``problem`` (an experiment name, e.g. ``heavy-lift``) selected if given.
@@ -317,7 +317,7 @@ def screenshot(
 
 def _main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(
-        prog="python -m benchmarks.arena",
+        prog="python -m benchmarks.report.arena",
         description="Planner Arena helpers (the user command is `liftbench arena DIR`)",
     )
     p.add_argument(
@@ -335,7 +335,7 @@ def _main(argv: list[str] | None = None) -> int:
     if a.action == "screenshot" and len(a.args) == 2:
         print(f"wrote {screenshot(a.args[0], a.args[1], a.port, attribute=a.attribute, problem=a.problem)}")
         return 0
-    p.error("usage: python -m benchmarks.arena screenshot RUN_DIR OUT.png [--port P]")
+    p.error("usage: python -m benchmarks.report.arena screenshot RUN_DIR OUT.png [--port P]")
     return 2
 
 

@@ -1,20 +1,4 @@
-"""``liftbench perf``: speed and memory against reference implementations, printed as ratios.
-
-One function per section, each ``(quick: bool) -> list[dict]`` returning rows that
-carry at least ``section`` and ``case``; :data:`SECTIONS` maps a section name to
-"module:function", imported on demand so a section whose module or dependency is
-missing is reported, not fatal. ``what == "all"`` runs every section in order (grid,
-dynamics, collocation, rrt, toppra, suite). After the sections, :func:`perf_targets` adds
-one row per target of the issue (section ``targets``: measured ratio, target, met or not)
-for the sections that ran. Rows go to the CSV file ``args.out`` (columns: the union of the
-rows' keys) and, with ``--json``, to stdout; each section prints its own table
-(:data:`FORMATTERS`), the targets' summary last. With grid rows, a log-log plot of time
-against lattice nodes is written next to the CSV (``results/perf_scaling.png``).
-
-Section ``suite`` (:func:`perf_suite`): the wall time of ``liftbench run --jobs 2`` (the
-default suite) in a child process; skipped with ``--quick``.
-
-Section ``grid`` (this module): on the identical 26-neighbour lattice of ``thesis-lift``
+"""Section ``grid`` of ``liftbench perf``: on the identical 26-neighbour lattice of ``thesis-lift``
 at 10, 5, 3 and 2 deg (``--quick``: 10 deg), our ``dijkstra`` end to end (lattice build
 + search, through the planner) against ``scipy.sparse.csgraph.dijkstra`` end to end
 (graph build + solve) in two variants:
@@ -35,192 +19,26 @@ and ``astar`` / ``modified_dijkstra`` expansions and gaps against ``dijkstra``. 
 squares over the resolutions it finished).
 """
 
+
 from __future__ import annotations
 
-import argparse
-import csv
-import gc
-import importlib
 import json
 import math
 import subprocess
 import sys
 import time
-import tracemalloc
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from benchmarks.errors import LiftbenchError
-
-# section name -> "module:function" (function(quick: bool) -> list[dict])
-SECTIONS: dict[str, str] = {
-    "grid": "benchmarks.perf:perf_grid",
-    "dynamics": "benchmarks.perf_dynamics:perf_dynamics",
-    "collocation": "benchmarks.perf_collocation:perf_collocation",
-    "rrt": "benchmarks.perf_rrt:perf_rrt",
-    "toppra": "benchmarks.perf_toppra:perf_toppra",
-    "suite": "benchmarks.perf:perf_suite",
-}
-
-# section name -> "module:function" (function(rows) -> str) printing that section's table
-FORMATTERS: dict[str, str] = {
-    "grid": "benchmarks.perf:_format_grid",
-    "dynamics": "benchmarks.perf_dynamics:format_dynamics",
-    "collocation": "benchmarks.perf_collocation:format_collocation",
-    "rrt": "benchmarks.perf_rrt:format_rrt",
-    "toppra": "benchmarks.perf_toppra:format_toppra",
-    "suite": "benchmarks.perf:_format_suite",
-    "targets": "benchmarks.perf:format_targets",
-}
+from benchmarks.perf.common import _fmt, _peak_mb, _timed
 
 GRID_SCENARIO = "thesis-lift"
 GRID_RESOLUTIONS_DEG = (10.0, 5.0, 3.0, 2.0)
 GRID_QUICK_RESOLUTIONS_DEG = (10.0,)
 NETWORKX_LIMIT_S = 60.0
-SUITE_LIMIT_S = 3600.0
-SUITE_JOBS = 2
-
-
-def section_function(name: str) -> Callable[[bool], list[dict]]:
-    """The function of a section, imported on demand; LiftbenchError when it is not available."""
-    if name not in SECTIONS:
-        raise LiftbenchError(f"unknown perf section {name!r}; sections: {', '.join(SECTIONS)}")
-    mod, func = SECTIONS[name].split(":")
-    try:
-        return getattr(importlib.import_module(mod), func)
-    except (ImportError, AttributeError) as exc:
-        raise LiftbenchError(f"perf section {name!r} is not available ({exc})") from exc
-
-
-def cmd_perf(args: argparse.Namespace) -> int:
-    """``liftbench perf [SECTION|all] [--json] [--quick] [--out FILE]``."""
-    what = getattr(args, "what", "all") or "all"
-    quick = bool(getattr(args, "quick", False))
-    names = list(SECTIONS) if what == "all" else [what]
-    rows: list[dict] = []
-    skipped: dict[str, str] = {}
-    for name in names:
-        try:
-            fn = section_function(name)
-        except LiftbenchError as exc:
-            if what != "all":
-                raise
-            skipped[name] = str(exc)
-            continue
-        rows.extend(fn(quick))
-    rows.extend(perf_targets(rows))
-    out = getattr(args, "out", None)
-    plot = None
-    if out:
-        write_rows(rows, Path(out))
-        if any(r.get("section") == "grid" and r.get("total_time_s") is not None for r in rows):
-            plot = plot_scaling(rows, scaling_plot_path(Path(out)))
-    if getattr(args, "json", False):
-        json.dump({"rows": [_jsonable_row(r) for r in rows], "skipped": skipped,
-                   "plot": None if plot is None else str(plot)}, sys.stdout)
-        sys.stdout.write("\n")
-    else:
-        print(format_rows(rows))
-        for name, why in skipped.items():
-            print(f"(skipped {name}: {why})")
-        if out:
-            print(f"wrote {out}" + (f" and {plot}" if plot else ""))
-    return 0
-
-
-def scaling_plot_path(csv_path: Path) -> Path:
-    """Where the scaling plot goes: next to the CSV, ``<stem>_scaling.png`` (results/perf_scaling.png)."""
-    return csv_path.with_name(f"{csv_path.stem}_scaling.png")
-
-
-def write_rows(rows: list[dict], path: Path) -> None:
-    """Rows to CSV; the columns are the union of the rows' keys, in order of first appearance."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    cols: list[str] = []
-    for r in rows:
-        for k in r:
-            if k not in cols:
-                cols.append(k)
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=cols)
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: _csv_value(r.get(k)) for k in cols})
-
-
-def _csv_value(v: Any) -> Any:
-    if v is None:
-        return ""
-    if isinstance(v, float) and not math.isfinite(v):
-        return ""
-    if isinstance(v, list | tuple | dict):
-        return json.dumps(v)
-    return v
-
-
-def _jsonable_row(r: dict) -> dict:
-    out = {}
-    for k, v in r.items():
-        if isinstance(v, np.generic):
-            v = v.item()
-        if isinstance(v, float) and not math.isfinite(v):
-            v = None
-        out[k] = v
-    return out
-
-
-def format_rows(rows: list[dict]) -> str:
-    """A readable table per section (the grid section adds its ratios)."""
-    lines = []
-    for section in dict.fromkeys(r.get("section", "") for r in rows):
-        srows = [r for r in rows if r.get("section") == section]
-        fmt = None
-        if section in FORMATTERS:
-            mod, func = FORMATTERS[section].split(":")
-            try:
-                fmt = getattr(importlib.import_module(mod), func)
-            except (ImportError, AttributeError):
-                fmt = None
-        if fmt is not None:
-            lines.append(fmt(srows))
-        else:
-            lines.append(f"[{section}]")
-            for r in srows:
-                lines.append("  " + "  ".join(f"{k}={_fmt(v)}" for k, v in r.items() if k != "section"))
-    return "\n".join(lines)
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, float):
-        return "-" if not math.isfinite(v) else f"{v:.4g}"
-    return "-" if v is None else str(v)
-
-
-# ----------------------------------------------------------------------------- grid section
-
-
-def _peak_mb(fn: Callable[[], Any]) -> tuple[Any, float]:
-    """Run fn under tracemalloc; (its result, peak traced MB above the start)."""
-    gc.collect()
-    tracemalloc.start()
-    tracemalloc.reset_peak()
-    base = tracemalloc.get_traced_memory()[0]
-    try:
-        out = fn()
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
-    return out, (peak - base) / 2**20
-
-
-def _timed(fn: Callable[[], Any]) -> tuple[Any, float]:
-    gc.collect()
-    t0 = time.perf_counter()
-    out = fn()
-    return out, time.perf_counter() - t0
 
 
 def _ours(problem, res_deg: float, planner: str = "dijkstra", **opts: Any):
@@ -231,7 +49,7 @@ def _ours(problem, res_deg: float, planner: str = "dijkstra", **opts: Any):
 
 def _connectors(problem, lat) -> tuple[int, int, float]:
     """Nearest valid nodes and the connector costs, as the planners compute them."""
-    from planners.grid_planners import _connect
+    from planners.grid.grid_planners import _connect
 
     e = _connect(problem, lat, None)
     return e.s0, e.g0, e.start_cost + e.goal_cost
@@ -242,7 +60,7 @@ def _scipy_shared(problem, res_deg: float) -> dict[str, Any]:
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
-    from planners.lattice import build_lattice
+    from planners.grid.lattice import build_lattice
 
     t0 = time.perf_counter()
     lat = build_lattice(problem, float(np.deg2rad(res_deg)), "full")
@@ -275,7 +93,7 @@ def _scipy_dense(problem, res_deg: float) -> dict[str, Any]:
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
-    from planners.lattice import direction_steps, lattice_shape
+    from planners.grid.lattice import direction_steps, lattice_shape
 
     t0 = time.perf_counter()
     delta = float(np.deg2rad(res_deg))
@@ -331,7 +149,7 @@ def networkx_reference(res_deg: float, scenario: str) -> dict[str, Any]:
     import networkx as nx
 
     from benchmarks.scenarios import load_scenario
-    from planners.lattice import build_lattice
+    from planners.grid.lattice import build_lattice
 
     p = load_scenario(scenario)
     t0 = time.perf_counter()
@@ -352,7 +170,7 @@ def networkx_reference(res_deg: float, scenario: str) -> dict[str, Any]:
 
 _NX_CHILD = """
 import json, sys
-from benchmarks.perf import networkx_reference
+from benchmarks.perf.grid import networkx_reference
 print(json.dumps(networkx_reference(float(sys.argv[1]), sys.argv[2])))
 """
 
@@ -378,7 +196,7 @@ def _networkx(res_deg: float, scenario: str, limit_s: float, in_process: bool = 
 def perf_grid(quick: bool = False) -> list[dict]:
     """Rows of the grid section (see the module docstring)."""
     from benchmarks.scenarios import load_scenario
-    from planners.search_kernel import warmup
+    from planners.grid.lattice import warmup
 
     problem = load_scenario(GRID_SCENARIO)
     warm_s = warmup()
@@ -533,7 +351,7 @@ def plot_scaling(rows: list[dict], path: Path) -> Path | None:
     ax.set_title("Grid search: time against lattice size (k = fitted exponent)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    from benchmarks.plots import save
+    from benchmarks.report.figures import save
 
     return save(fig, path)
 
@@ -565,142 +383,4 @@ def _format_grid(rows: list[dict]) -> str:
         lines.append("    " + ", ".join(f"{f['implementation']} {f['exponent']:.3f}"
                                         + (f" ({f['points']} pts)" if f["points"] != fits[0]["points"] else "")
                                         for f in fits))
-    return "\n".join(lines)
-
-
-# ----------------------------------------------------------------------------- suite section
-
-
-def perf_suite(quick: bool = False) -> list[dict]:
-    """Wall time of the default suite, ``liftbench run --jobs 2 --out <tmpdir>``, as a child process.
-
-    Skipped (one row saying so) with ``--quick``: it takes minutes. Otherwise one row: the wall
-    time, the exit code, the runs written, and the planners' share (sum of ``time_s`` +
-    ``eval_time_s`` over runs per planner label, seconds of worker time, not wall time).
-    """
-    import tempfile
-
-    base = {"section": "suite", "case": "liftbench run (default suite)", "jobs": SUITE_JOBS,
-            "target_s": 300.0}
-    if quick:
-        return [{**base, "status": "skipped (--quick: the suite takes minutes)"}]
-    with tempfile.TemporaryDirectory(prefix="liftbench-perf-suite-") as tmp:
-        out_dir = Path(tmp) / "run"
-        cmd = [sys.executable, "-m", "benchmarks.cli", "run", "--jobs", str(SUITE_JOBS), "--out", str(out_dir)]
-        t0 = time.perf_counter()
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=SUITE_LIMIT_S)
-        except subprocess.TimeoutExpired:
-            return [{**base, "status": f"not finished in {SUITE_LIMIT_S:g} s", "wall_time_s": SUITE_LIMIT_S}]
-        wall = time.perf_counter() - t0
-        row: dict[str, Any] = {**base, "status": "ok" if proc.returncode == 0 else f"exit {proc.returncode}",
-                               "wall_time_s": wall, "returncode": proc.returncode}
-        if proc.returncode != 0:
-            row["stderr_tail"] = proc.stderr.strip()[-300:]
-        runs = out_dir / "runs.csv"
-        if runs.exists():
-            with open(runs, newline="") as f:
-                table = list(csv.DictReader(f))
-            row["runs"] = len(table)
-            per: dict[str, float] = {}
-            for r in table:
-                t = sum(float(r.get(k) or 0.0) for k in ("time_s", "eval_time_s"))
-                per[r.get("label", "?")] = per.get(r.get("label", "?"), 0.0) + t
-            row["worker_time_s"] = sum(per.values())
-            row["worker_time_by_label_s"] = {k: round(v, 2) for k, v in sorted(per.items(), key=lambda kv: -kv[1])}
-            row["overhead_s"] = wall - row["worker_time_s"] / SUITE_JOBS
-    return [row]
-
-
-def _format_suite(rows: list[dict]) -> str:
-    lines = ["[suite] `liftbench run` (default suite) as a child process"]
-    for r in rows:
-        lines.append(f"  jobs {r.get('jobs')}: {r.get('status')}, wall {_fmt(r.get('wall_time_s'))} s "
-                     f"(target < {_fmt(r.get('target_s'))} s), runs {_fmt(r.get('runs'))}, "
-                     f"worker time {_fmt(r.get('worker_time_s'))} s")
-        if r.get("worker_time_by_label_s"):
-            lines.append("    worker s by planner: " + ", ".join(f"{k} {v:g}"
-                                                                 for k, v in r["worker_time_by_label_s"].items()))
-    return "\n".join(lines)
-
-
-# ----------------------------------------------------------------------------- targets
-
-
-def _find(rows: list[dict], **match: Any) -> dict | None:
-    for r in rows:
-        if all(r.get(k) == v for k, v in match.items()):
-            return r
-    return None
-
-
-def perf_targets(rows: list[dict]) -> list[dict]:
-    """The issue's targets, judged on the rows of this run: one row per target of a section that ran.
-
-    Columns: ``case`` (the target), ``measured``, ``op`` (">=" or "<="), ``target``, ``met``
-    (True/False, None when the figure was not measured in this run, e.g. with --quick) and
-    ``detail``.
-    """
-    ran = {r.get("section") for r in rows}
-    out: list[dict] = []
-
-    def add(section: str, name: str, measured: Any, op: str, target: float, detail: str = "",
-            missing: str = "") -> None:
-        if section not in ran:
-            return
-        ok = None
-        if measured is not None and isinstance(measured, int | float) and math.isfinite(measured):
-            ok = bool(measured >= target) if op == ">=" else bool(measured <= target)
-        else:
-            measured = None
-            detail = missing or "not measured in this run"
-        out.append({"section": "targets", "case": name, "measured": measured, "op": op, "target": target,
-                    "met": ok, "detail": detail, "of_section": section})
-
-    g2 = f"{GRID_SCENARIO}@2deg"
-    g5 = f"{GRID_SCENARIO}@5deg"
-    ours2 = _find(rows, section="grid", case=g2, implementation="liftbench-dijkstra") or {}
-    ours5 = _find(rows, section="grid", case=g5, implementation="liftbench-dijkstra") or {}
-    nx5 = _find(rows, section="grid", case=g5, implementation="networkx") or {}
-    md2 = _find(rows, section="grid", case=g2, implementation="liftbench-modified_dijkstra") or {}
-    need2 = "needs the 2 deg lattice (not run with --quick)"
-    for ref, strict in (("scipy-shared", " (strict)"), ("scipy-dense", "")):
-        add("grid", f"dijkstra end to end vs {ref} @2deg{strict}", ours2.get(f"speedup_vs_{ref}"), ">=", 5.0,
-            f"ours {_fmt(ours2.get('total_time_s'))} s", need2)
-    add("grid", "dijkstra end to end vs networkx @5deg", ours5.get("speedup_vs_networkx"), ">=", 100.0,
-        f"ours {_fmt(ours5.get('total_time_s'))} s, networkx {_fmt(nx5.get('total_time_s'))} s",
-        nx5.get("status") or "needs the 5 deg lattice (not run with --quick)")
-    for ref, strict in (("scipy-shared", " (strict)"), ("scipy-dense", "")):
-        add("grid", f"dijkstra peak memory / {ref} @2deg{strict}", ours2.get(f"memory_ratio_vs_{ref}"), "<=", 0.1,
-            f"ours {_fmt(ours2.get('peak_mb'))} MB (tracemalloc)", need2)
-    add("grid", "modified_dijkstra expansions: dijkstra / modified @2deg", md2.get("expansion_ratio_vs_dijkstra"),
-        ">=", 10.0, f"gap to dijkstra {_fmt(md2.get('gap_to_dijkstra'))}", need2)
-
-    st = [r for r in rows if r.get("section") == "dynamics" and r.get("case") == "static_torques"
-          and r.get("ratio") is not None and math.isfinite(r["ratio"])]
-    worst = min(st, key=lambda r: r["ratio"]) if st else {}
-    add("dynamics", "batched static_torques vs pinocchio gravity loop (worst batch)", worst.get("ratio"), ">=",
-        20.0, ("by batch: " + ", ".join(f"{r['size']:.0e} {r['ratio']:.3g}x" for r in st)) if st else "",
-        "pinocchio not installed")
-
-    for config in ("ompl-defaults", "k_nearest=False"):
-        for how in ("equal-time", "equal-iterations"):
-            r = _find(rows, section="rrt", case=f"{config}:{how}", objective="static") or {}
-            add("rrt", f"RRT* torque / path-length iterations/s ({config}, {how})", r.get("ratio_vs_length"), ">=",
-                0.5, f"{_fmt(r.get('iterations_per_s'))} it/s, {_fmt(r.get('calls_per_iteration'))} cost calls/it")
-
-    s = _find(rows, section="suite") or {}
-    add("suite", f"default suite wall time, --jobs {SUITE_JOBS} (s)",
-        s.get("wall_time_s") if s.get("status") == "ok" else None, "<=", 300.0,
-        f"{_fmt(s.get('runs'))} runs", s.get("status") or "")
-    return out
-
-
-def format_targets(rows: list[dict]) -> str:
-    """The targets' summary."""
-    lines = ["[targets] ratio against target, this run on this machine"]
-    for r in rows:
-        verdict = {True: "met", False: "MISSED", None: "not measured"}[r.get("met")]
-        lines.append(f"  {verdict:<12} {r['case']:<72} {_fmt(r.get('measured')):>8} {r['op']} {r['target']:g}"
-                     + (f"   {r['detail']}" if r.get("detail") else ""))
     return "\n".join(lines)

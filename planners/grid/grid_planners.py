@@ -1,7 +1,7 @@
 """The thesis's lattice planners: ``dijkstra``, ``astar`` and ``modified_dijkstra``.
 
-All three search the joint lattice of :mod:`planners.lattice` with the one compiled
-kernel of :mod:`planners.search_kernel`, minimising the static objective
+All three search the joint lattice of :mod:`planners.grid.lattice` with the one compiled
+kernel of :mod:`planners.grid.search_kernel`, minimising the static objective
 sum over edges of 0.5 (c(a) + c(b)) ||q_a - q_b||. The exact start and goal are not
 snapped: each is joined to its nearest valid lattice node by a straight segment whose
 validity is checked with ``problem.motion_valid`` and whose cost, the same trapezoid
@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from planners.base import Budget, Plan, Planner, PlannerOptions, PlanStatus, register_planner
-from planners.lattice import (
+from planners.grid.lattice import (
     CONNECTIVITIES,
     Lattice,
     LatticeTimeout,
@@ -39,8 +39,8 @@ from planners.lattice import (
     direction_steps,
     mark_boxes,
 )
+from planners.grid.search_kernel import SearchResult, StrideGraph, search
 from planners.problem import Problem
-from planners.search_kernel import SearchResult, StrideGraph, search
 
 HEURISTICS = ("projection", "zero")
 

@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 
 from dynamics.arm import PlanarArm
-from planners.obstacles import Box, Obstacle
-from planners.static_cost import pair_weights, segment_costs
+from planners.problem.obstacles import Box, Obstacle
+from planners.problem.static_cost import pair_weights, segment_costs
 
 DEFAULT_COST_STEP_RAD = float(np.deg2rad(0.5))
 DEFAULT_MOTION_RESOLUTION_RAD = float(np.deg2rad(1.0))
@@ -237,7 +237,7 @@ class Problem:
         """The exact integral of c(q) ds along straight segments qa -> qb; (..., n) -> (...).
 
         With phi_j linear in the segment parameter, ||W tau||^2 is a sum of products of
-        cosines, integrated in closed form (:mod:`planners.static_cost`, DESIGN.md: "a closed
+        cosines, integrated in closed form (:mod:`planners.problem.static_cost`, DESIGN.md: "a closed
         form worth using").
         """
         qa, qb = np.broadcast_arrays(np.asarray(qa, dtype=float), np.asarray(qb, dtype=float))

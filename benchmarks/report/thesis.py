@@ -246,7 +246,7 @@ def bspline_examples(samples: int = 2001) -> list[BSplineExample]:
 
 def plot_bspline_figure(examples: Sequence[BSplineExample], figure: str, path: str | Path) -> Path:
     """Figure 2.8 or 2.9: one panel per reading; order 3 green, order 4 blue, true curve red."""
-    from benchmarks.plots import plt, save
+    from benchmarks.report.figures import plt, save
 
     ex = [e for e in examples if e.figure == figure]
     if not ex:
@@ -310,9 +310,9 @@ def dijkstra_3x3_trace() -> dict[str, Any]:
         one with ``goal_reached``), ``path`` (node labels) and ``cost``.
     """
     try:
-        from planners import grid2d
+        from planners.grid import grid2d
     except ImportError as exc:  # the grid planners are part of liftbench; this is a broken install
-        raise LiftbenchError(f"the 2-D grid examples need planners.grid2d: {exc}") from exc
+        raise LiftbenchError(f"the 2-D grid examples need planners.grid.grid2d: {exc}") from exc
     res = grid2d.thesis_3x3()
     if res.trace is None:
         raise LiftbenchError("the 3x3 search returned no trace")
@@ -370,7 +370,7 @@ def write_thesis(out_dir: str | Path, fmt: str = "png", lattice_resolution_deg: 
     Returns:
         the files written.
     """
-    from benchmarks import plots
+    from benchmarks.report import search_plots as plots
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -407,7 +407,7 @@ def write_thesis(out_dir: str | Path, fmt: str = "png", lattice_resolution_deg: 
         "## Figures 2.5 and 2.6: the cells Dijkstra searched\n\n"
         "The seed describes the figures (a grid without and with an obstacle, searched cells coloured by "
         "cost-to-come, darker nearer the start) but not their sizes: these are 20 x 20 stand-ins "
-        "(planners.grid2d.thesis_figure_grid).\n\n"
+        "(planners.grid.grid2d.thesis_figure_grid).\n\n"
         f"![figure 2.5](fig2_5.{fmt}) ![figure 2.6](fig2_6.{fmt})\n"
     )
     from benchmarks.scenarios import load_scenario

@@ -142,7 +142,7 @@ def perf_toppra(quick: bool = False) -> list[dict]:
 
 def format_toppra(rows: list[dict]) -> str:
     """The toppra section as a table."""
-    from benchmarks.perf import _fmt
+    from benchmarks.perf.common import _fmt
 
     head = rows[0].get("path", "") if rows else ""
     lines = [f"[toppra] {SCENARIO}, {head}: time per path against grid intervals N",

@@ -522,10 +522,4 @@ def warmup() -> float:
     g2 = tiny_grid_graph((3, 3))
     search(g2, 0, 8, trace=True, rank=np.arange(9))
     search(g2, 0, 8, trace=True)
-    try:  # the lattice's compiled helpers, if present
-        from planners import lattice
-
-        lattice.warmup_helpers()
-    except ImportError:
-        pass
     return time.perf_counter() - t0

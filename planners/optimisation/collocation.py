@@ -91,7 +91,7 @@ from planners.base import (
     get_planner,
     register_planner,
 )
-from planners.obstacles import Box, Circle, Floor
+from planners.problem.obstacles import Box, Circle, Floor
 
 if TYPE_CHECKING:
     from planners.problem import Problem

@@ -436,20 +436,20 @@ def cmd_report(args: argparse.Namespace) -> int:
     print(f"\nwrote {path}")
     status = 0
     if getattr(args, "plots", False):
-        plot_run = _optional_hook("benchmarks.plots", "plot_run")
+        plot_run = _optional_hook("benchmarks.report.run_plots", "plot_run")
         if plot_run is None:
             print("liftbench report: plots are not available in this version "
-                  "(benchmarks.plots.plot_run is missing)")
+                  "(benchmarks.report.run_plots.plot_run is missing)")
             status = 1
         else:
             written = plot_run(run.dir, getattr(args, "format", "png"))
             for p in written or []:
                 print(f"wrote {p}")
     if getattr(args, "ompl_log", None):
-        write_ompl_log = _optional_hook("benchmarks.ompl_log", "write_ompl_log")
+        write_ompl_log = _optional_hook("benchmarks.report.ompl_log", "write_ompl_log")
         if write_ompl_log is None:
             print("liftbench report: the OMPL log export is not available in this version "
-                  "(benchmarks.ompl_log.write_ompl_log is missing)")
+                  "(benchmarks.report.ompl_log.write_ompl_log is missing)")
             status = 1
         else:
             for p in write_ompl_log(run.dir, args.ompl_log) or [args.ompl_log]:

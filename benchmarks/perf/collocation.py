@@ -1,6 +1,6 @@
 """``liftbench perf collocation``: where direct collocation spends its time.
 
-From :func:`planners.collocation.collocation_timings` on ``thesis-lift`` (dynamic mode,
+From :func:`planners.optimisation.collocation.collocation_timings` on ``thesis-lift`` (dynamic mode,
 Hermite-Simpson) for N = 25, 50, 100 (``--quick``: N = 10): a cold start (straight line in
 joint space) with CasADi's ``expand`` on (the MX graph expanded to SX before the solve) and
 off, and a warm start from ``dijkstra`` (expand on). Per run: NLP build time, solver set-up
@@ -37,7 +37,7 @@ def _ratio(a: Any, b: Any) -> float:
 def perf_collocation(quick: bool = False) -> list[dict]:
     """Rows of the collocation section (see the module docstring)."""
     from benchmarks.scenarios import load_scenario
-    from planners.collocation import collocation_timings
+    from planners.optimisation.collocation import collocation_timings
 
     problem = load_scenario(SCENARIO)
     # first calls (CasADi function construction paths, Ipopt's shared library) outside the figures
@@ -62,7 +62,7 @@ def perf_collocation(quick: bool = False) -> list[dict]:
 
 def format_collocation(rows: list[dict]) -> str:
     """The collocation section as a table."""
-    from benchmarks.perf import _fmt
+    from benchmarks.perf.common import _fmt
 
     lines = [f"[collocation] {SCENARIO}, dynamic mode, Hermite-Simpson: build / set-up / Ipopt",
              f"  {'case':<18} {'run':<17} {'status':<11} {'iters':>5} {'build s':>8} {'setup s':>8} "

@@ -50,7 +50,7 @@ import numpy as np
 import pandas as pd
 
 from benchmarks.errors import LiftbenchError
-from benchmarks.report import is_scenario_field
+from benchmarks.report.summary import is_scenario_field
 
 # liftbench's statuses (the planners' PlanStatus values, then the runner's), in enum order
 STATUS_ENUM: tuple[str, ...] = (

@@ -87,7 +87,7 @@ def perf_dynamics(quick: bool = False) -> list[dict]:
 
 def format_dynamics(rows: list[dict]) -> str:
     """The dynamics section as a table."""
-    from benchmarks.perf import _fmt
+    from benchmarks.perf.common import _fmt
 
     lines = ["[dynamics] thesis-lift arm: configurations per second, batched numpy vs Pinocchio per configuration",
              f"  {'case':<18} {'batch':>8} {'ours /s':>10} {'reference':<40} {'ref /s':>10} {'ratio':>8}"]

@@ -11,7 +11,7 @@ adapter, :class:`OmplPlanner`:
   by a compiled kernel whose constants come from the Problem and its arm
   (:meth:`PlanarArm.gravity_coefficients` in the closed form of
   :meth:`PlanarArm.static_torques`, link lengths, obstacle parameters, link radius). The
-  kernel repeats the arithmetic of ``Problem.is_valid`` and ``planners.obstacles`` in scalar
+  kernel repeats the arithmetic of ``Problem.is_valid`` and ``planners.problem.obstacles`` in scalar
   form and is tested to give the same answer on thousands of random states and motions; it
   exists because ``Problem.collision_free`` takes 1-15 ms per call with a box (its depth
   search), and OMPL asks thousands of times. Obstacles of other kinds go to
@@ -22,7 +22,7 @@ adapter, :class:`OmplPlanner`:
 - **Objective** ``static`` is the static torque objective of the lattice planners,
   integral of ||W tau_g(q)||^2 + length_weight over joint-space arc length, as a Python
   subclass of ``OptimizationObjective`` overriding ``motionCost`` with the exact closed form
-  of :meth:`Problem.segment_static_cost_exact` (the one compiled closed form, planners.static_cost). A
+  of :meth:`Problem.segment_static_cost_exact` (the one compiled closed form, planners.problem.static_cost). A
   subclass of ``StateCostIntegralObjective`` overriding ``stateCost`` would be silently
   ignored by ompl 2.0.1 (the planner optimises path length). ``length`` is OMPL's built-in
   ``PathLengthOptimizationObjective`` (no Python in the loop).
@@ -77,9 +77,9 @@ from planners.base import (
     register_planner,
 )
 from planners.problem import Problem
-from planners.static_cost import pair_weights as _pair_weights
-from planners.static_cost import segment_cost as _segment_cost_nb
-from planners.static_cost import segment_cost_py as _segment_cost_py
+from planners.problem.static_cost import pair_weights as _pair_weights
+from planners.problem.static_cost import segment_cost as _segment_cost_nb
+from planners.problem.static_cost import segment_cost_py as _segment_cost_py
 
 try:  # the kernels below run as plain Python without numba, only slower
     import numba
@@ -103,7 +103,7 @@ _BOUND_TOL = 1e-12  # as Problem.in_bounds
 
 
 def _point_segment_distance(cx: float, cy: float, ax: float, ay: float, bx: float, by: float) -> float:
-    """Distance from point c to segment a-b, m (as planners.obstacles._point_segment_distance)."""
+    """Distance from point c to segment a-b, m (as planners.problem.obstacles._point_segment_distance)."""
     abx, aby = bx - ax, by - ay
     acx, acy = cx - ax, cy - ay
     denom = abx * abx + aby * aby
@@ -114,7 +114,7 @@ def _point_segment_distance(cx: float, cy: float, ax: float, ay: float, bx: floa
 
 
 def _point_box_sdf(px: float, py: float, x0: float, y0: float, x1: float, y1: float) -> float:
-    """Signed distance from a point to the box, m (as planners.obstacles._point_box_sdf)."""
+    """Signed distance from a point to the box, m (as planners.problem.obstacles._point_box_sdf)."""
     dx = abs(px - (x0 + x1) / 2) - (x1 - x0) / 2
     dy = abs(py - (y0 + y1) / 2) - (y1 - y0) / 2
     ox, oy = max(dx, 0.0), max(dy, 0.0)
@@ -122,7 +122,7 @@ def _point_box_sdf(px: float, py: float, x0: float, y0: float, x1: float, y1: fl
 
 
 def _segment_hits_box(ax: float, ay: float, bx: float, by: float, lo: tuple, hi: tuple) -> bool:
-    """Liang-Barsky: does segment a-b meet the closed box (as planners.obstacles._segment_hits_box)?"""
+    """Liang-Barsky: does segment a-b meet the closed box (as planners.problem.obstacles._segment_hits_box)?"""
     t0, t1 = 0.0, 1.0
     for a_k, d_k, lo_k, hi_k in ((ax, bx - ax, lo[0], hi[0]), (ay, by - ay, lo[1], hi[1])):
         if abs(d_k) < 1e-15:
@@ -940,7 +940,7 @@ def warmup() -> float:
     returns seconds. The runner calls it once per worker, so that JIT time is not charged to a
     run's planning time; with numba's on-disk cache it is fast after the first time."""
     from dynamics.arm import PlanarArm
-    from planners.obstacles import Box, Circle, Floor
+    from planners.problem.obstacles import Box, Circle, Floor
 
     t0 = time.perf_counter()
     for n in (2, 3):

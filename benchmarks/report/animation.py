@@ -3,7 +3,7 @@
 liftbench's answer to the thesis's OpenGL simulation: matplotlib's animation written by Pillow
 (``matplotlib.animation.PillowWriter``), so no video codec or display is needed. The motion is
 the plan's own trajectory when it has one, else the fixed-duration law along its smoothed path
-(:func:`benchmarks.plots.plan_trajectory`), played in real time at ``fps`` frames per second
+(:func:`benchmarks.report.arm_plots.plan_trajectory`), played in real time at ``fps`` frames per second
 (fewer frames, each further apart, when that would exceed ``max_frames``).
 
 The frames are rendered by matplotlib's Agg canvas with blitting (the world, axes and limits are
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.plots import draw_arm, draw_world, plan_trajectory, plt, sample_trajectory
+from benchmarks.report.arm_plots import draw_arm, draw_world, plan_trajectory, plt, sample_trajectory
 from planners.base import Plan
 from planners.problem import Problem
 

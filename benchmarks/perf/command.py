@@ -1,0 +1,163 @@
+"""``liftbench perf``: speed and memory against reference implementations, printed as ratios.
+
+One function per section, each ``(quick: bool) -> list[dict]`` returning rows that
+carry at least ``section`` and ``case``; :data:`SECTIONS` maps a section name to
+"module:function", imported on demand so a section whose module or dependency is
+missing is reported, not fatal. ``what == "all"`` runs every section in order (grid,
+dynamics, collocation, rrt, toppra, suite). After the sections, :func:`perf_targets` adds
+one row per target of the issue (section ``targets``: measured ratio, target, met or not)
+for the sections that ran. Rows go to the CSV file ``args.out`` (columns: the union of the
+rows' keys) and, with ``--json``, to stdout; each section prints its own table
+(:data:`FORMATTERS`), the targets' summary last. With grid rows, a log-log plot of time
+against lattice nodes is written next to the CSV (``results/perf_scaling.png``).
+"""
+
+
+from __future__ import annotations
+
+import argparse
+import csv
+import importlib
+import json
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.errors import LiftbenchError
+from benchmarks.perf.common import _fmt
+from benchmarks.perf.grid import plot_scaling
+from benchmarks.perf.targets import perf_targets
+
+# section name -> "module:function" (function(quick: bool) -> list[dict])
+SECTIONS: dict[str, str] = {
+    "grid": "benchmarks.perf.grid:perf_grid",
+    "dynamics": "benchmarks.perf.dynamics:perf_dynamics",
+    "collocation": "benchmarks.perf.collocation:perf_collocation",
+    "rrt": "benchmarks.perf.rrt:perf_rrt",
+    "toppra": "benchmarks.perf.toppra:perf_toppra",
+    "suite": "benchmarks.perf.suite:perf_suite",
+}
+
+# section name -> "module:function" (function(rows) -> str) printing that section's table
+FORMATTERS: dict[str, str] = {
+    "grid": "benchmarks.perf.grid:_format_grid",
+    "dynamics": "benchmarks.perf.dynamics:format_dynamics",
+    "collocation": "benchmarks.perf.collocation:format_collocation",
+    "rrt": "benchmarks.perf.rrt:format_rrt",
+    "toppra": "benchmarks.perf.toppra:format_toppra",
+    "suite": "benchmarks.perf.suite:_format_suite",
+    "targets": "benchmarks.perf.targets:format_targets",
+}
+
+
+def section_function(name: str) -> Callable[[bool], list[dict]]:
+    """The function of a section, imported on demand; LiftbenchError when it is not available."""
+    if name not in SECTIONS:
+        raise LiftbenchError(f"unknown perf section {name!r}; sections: {', '.join(SECTIONS)}")
+    mod, func = SECTIONS[name].split(":")
+    try:
+        return getattr(importlib.import_module(mod), func)
+    except (ImportError, AttributeError) as exc:
+        raise LiftbenchError(f"perf section {name!r} is not available ({exc})") from exc
+
+
+def cmd_perf(args: argparse.Namespace) -> int:
+    """``liftbench perf [SECTION|all] [--json] [--quick] [--out FILE]``."""
+    what = getattr(args, "what", "all") or "all"
+    quick = bool(getattr(args, "quick", False))
+    names = list(SECTIONS) if what == "all" else [what]
+    rows: list[dict] = []
+    skipped: dict[str, str] = {}
+    for name in names:
+        try:
+            fn = section_function(name)
+        except LiftbenchError as exc:
+            if what != "all":
+                raise
+            skipped[name] = str(exc)
+            continue
+        rows.extend(fn(quick))
+    rows.extend(perf_targets(rows))
+    out = getattr(args, "out", None)
+    plot = None
+    if out:
+        write_rows(rows, Path(out))
+        if any(r.get("section") == "grid" and r.get("total_time_s") is not None for r in rows):
+            plot = plot_scaling(rows, scaling_plot_path(Path(out)))
+    if getattr(args, "json", False):
+        json.dump({"rows": [_jsonable_row(r) for r in rows], "skipped": skipped,
+                   "plot": None if plot is None else str(plot)}, sys.stdout)
+        sys.stdout.write("\n")
+    else:
+        print(format_rows(rows))
+        for name, why in skipped.items():
+            print(f"(skipped {name}: {why})")
+        if out:
+            print(f"wrote {out}" + (f" and {plot}" if plot else ""))
+    return 0
+
+
+def scaling_plot_path(csv_path: Path) -> Path:
+    """Where the scaling plot goes: next to the CSV, ``<stem>_scaling.png`` (results/perf_scaling.png)."""
+    return csv_path.with_name(f"{csv_path.stem}_scaling.png")
+
+
+def write_rows(rows: list[dict], path: Path) -> None:
+    """Rows to CSV; the columns are the union of the rows' keys, in order of first appearance."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cols: list[str] = []
+    for r in rows:
+        for k in r:
+            if k not in cols:
+                cols.append(k)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: _csv_value(r.get(k)) for k in cols})
+
+
+def _csv_value(v: Any) -> Any:
+    if v is None:
+        return ""
+    if isinstance(v, float) and not math.isfinite(v):
+        return ""
+    if isinstance(v, list | tuple | dict):
+        return json.dumps(v)
+    return v
+
+
+def _jsonable_row(r: dict) -> dict:
+    out = {}
+    for k, v in r.items():
+        if isinstance(v, np.generic):
+            v = v.item()
+        if isinstance(v, float) and not math.isfinite(v):
+            v = None
+        out[k] = v
+    return out
+
+
+def format_rows(rows: list[dict]) -> str:
+    """A readable table per section (the grid section adds its ratios)."""
+    lines = []
+    for section in dict.fromkeys(r.get("section", "") for r in rows):
+        srows = [r for r in rows if r.get("section") == section]
+        fmt = None
+        if section in FORMATTERS:
+            mod, func = FORMATTERS[section].split(":")
+            try:
+                fmt = getattr(importlib.import_module(mod), func)
+            except (ImportError, AttributeError):
+                fmt = None
+        if fmt is not None:
+            lines.append(fmt(srows))
+        else:
+            lines.append(f"[{section}]")
+            for r in srows:
+                lines.append("  " + "  ".join(f"{k}={_fmt(v)}" for k, v in r.items() if k != "section"))
+    return "\n".join(lines)

@@ -1,0 +1,1 @@
+"""Trajectory and path optimisation: CasADi + Ipopt direct collocation (dynamic and static modes)."""
