@@ -20,6 +20,7 @@ COMMANDS = {
     "plan": "benchmarks.commands:cmd_plan",
     "run": "benchmarks.runner:cmd_run",
     "report": "benchmarks.report.summary:cmd_report",
+    "compare": "benchmarks.report.compare:cmd_compare",
     "thesis": "benchmarks.report.thesis:cmd_thesis",
     "perf": "benchmarks.perf.command:cmd_perf",
     "arena": "benchmarks.report.arena:cmd_arena",
@@ -47,6 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="planner option (JSON value), repeatable, e.g. --set resolution_deg=3")
     s.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     s.add_argument("--time-limit", type=float, default=30.0, metavar="S", help="seconds (default 30)")
+    s.add_argument("--max-iterations", type=int, metavar="N",
+                   help="iteration cap (planner-defined: OMPL iterations, lattice expansions, Ipopt iterations)")
     s.add_argument("--json", action="store_true", help="print the whole plan as JSON on stdout")
     s.add_argument("--plot", metavar="FILE", help="strobe picture of the plan (PNG/SVG/PDF)")
     s.add_argument("--animate", metavar="FILE", help="GIF of the arm lifting along the timed trajectory")
@@ -57,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--planners", help="comma-separated planner names or suite labels (overrides the suite)")
     s.add_argument("--seeds", type=int, help="number of seeds per run (overrides the suite)")
     s.add_argument("--time-limit", type=float, metavar="S", help="seconds per run (overrides the suite)")
+    s.add_argument("--max-iterations", type=int, metavar="N",
+                   help="iteration cap per run (overrides the suite; refused for planners that cannot honour it)")
     s.add_argument("--jobs", type=int, help="local worker processes (default: number of cores)")
     s.add_argument("--dask", metavar="ADDRESS", help="Dask scheduler address, or 'local' for a LocalCluster")
     s.add_argument("--out", metavar="DIR", help="run directory (default results/runs/<timestamp>-<suite>)")
@@ -68,6 +73,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plots", action="store_true", help="write the figures next to the tables")
     s.add_argument("--format", default="png", choices=["png", "svg", "pdf"], help="figure format")
     s.add_argument("--ompl-log", metavar="FILE", help="also write an OMPL benchmark log (Planner Arena)")
+
+    s = sub.add_parser("compare", help="what changed between two run directories (verdict per problem and label)")
+    s.add_argument("dir_a", metavar="DIR_A", help="baseline run directory")
+    s.add_argument("dir_b", metavar="DIR_B", help="run directory compared against the baseline")
+    s.add_argument("--metric", metavar="M,...",
+                   help="comma-separated runs.csv metrics (default static_cost,static_cost_smoothed,"
+                        "dynamic_cost_N2m2s,toppra_duration_s)")
+    s.add_argument("--out", action="append", metavar="FILE", help="also write FILE (.csv or .md), repeatable")
+    s.add_argument("--fail-on-worse", action="store_true", help="exit code 1 when anything got worse")
+    s.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
 
     s = sub.add_parser("thesis", help="reproduce the thesis's worked examples")
     s.add_argument("--out", default="results/thesis", metavar="DIR", help="output directory")

@@ -86,7 +86,16 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
     problem = load_scenario(args.scenario)
     planner = get_planner(args.planner, **parse_sets(args.set))
-    budget = Budget(time_limit_s=args.time_limit, seed=args.seed, verbose=args.verbose)
+    max_it = getattr(args, "max_iterations", None)
+    if max_it is not None:
+        from benchmarks.suites import max_iterations_refusal
+
+        refusal = max_iterations_refusal(args.planner)
+        if refusal:
+            raise LiftbenchError(f"--max-iterations: {refusal}")
+        if max_it < 1:
+            raise LiftbenchError(f"--max-iterations must be a positive integer, got {max_it}")
+    budget = Budget(time_limit_s=args.time_limit, seed=args.seed, max_iterations=max_it, verbose=args.verbose)
     t0 = time.perf_counter()
     plan = planner.plan(problem, budget)
     seconds = time.perf_counter() - t0

@@ -373,7 +373,8 @@ def _csv_list(s: str | None) -> list[str] | None:
 def build_suite(args: argparse.Namespace) -> Suite:
     """The suite of a ``liftbench run`` command line (from ``--resume DIR``'s meta.json when resuming)."""
     overrides = {"scenarios": _csv_list(args.scenarios), "planners": _csv_list(args.planners),
-                 "seeds": args.seeds, "time_limit_s": args.time_limit}
+                 "seeds": args.seeds, "time_limit_s": args.time_limit,
+                 "max_iterations": getattr(args, "max_iterations", None)}
     if args.resume and args.suite is None:
         meta = read_meta(Path(args.resume))
         if meta is None:

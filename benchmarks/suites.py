@@ -12,6 +12,10 @@ Format::
                                   # default: every shipped scenario
     seeds = 3                     # N -> seeds 0..N-1, or an explicit list [0, 7, 42]; default 1
     time_limit_s = 20             # planner time budget per run, s (default 30)
+    max_iterations = 2000         # optional: iteration cap per run (Budget.max_iterations; planner-defined:
+                                  # OMPL iterations, lattice expansions, Ipopt iterations); refused for a
+                                  # planner that cannot honour it. A seeded run that stops on it gives
+                                  # the same path on any machine; one that stops on time does not
     grace_s = 10                  # a run still going at time_limit_s + grace_s is killed -> timeout (default 10)
     memory_limit_MB = 4000        # address-space limit of the worker process during planning
                                   # (RLIMIT_AS; the worker's libraries already map ~0.8 GB) ->
@@ -25,6 +29,7 @@ Format::
     planner = "dijkstra"          # registered planner name (`liftbench list`)
     options = { resolution_deg = 5 }   # the planner's options (checked against its Options)
     time_limit_s = 10             # optional: overrides the suite's value for this entry
+    max_iterations = 5000         # optional: overrides the suite's value for this entry
     seeds = 1                     # optional: overrides the suite's seeds for this entry
     scenarios = ["two-link"]      # optional: run this entry only on these suite scenarios
     optional = true               # optional: skip the entry (with a note) if the planner is not
@@ -37,8 +42,11 @@ Format::
                                   # the other entries run once per scenario point
 
 Without any ``[[planners]]`` table a suite runs every registered planner with its defaults.
-On the command line, ``--scenarios``, ``--planners`` (labels or planner names), ``--seeds``
-and ``--time-limit`` override the file (:func:`with_overrides`).
+On the command line, ``--scenarios``, ``--planners`` (labels or planner names), ``--seeds``,
+``--time-limit`` and ``--max-iterations`` override the file (:func:`with_overrides`). A label
+that names its budget (``rrtstar@5s``, ``rrtstar@2000it``) is rewritten to the budget the run
+has when an override changes it (``rrtstar@3s`` under ``--time-limit 3``), so a table never
+shows a budget the run did not have.
 
 One run = (scenario, planner entry, seed, sweep point); it is identified by a run id made
 from those four (:func:`make_run_id`), which ``--resume`` uses to skip finished runs. A
@@ -87,9 +95,9 @@ DEFAULTS: dict[str, Any] = {
     "memory_limit_MB": 4000.0,
     "eval_timeout_s": 120.0,
 }
-TOP_KEYS = ("name", "description", "scenarios", "seeds", "time_limit_s", "grace_s", "memory_limit_MB",
-            "eval_timeout_s", "plugins", "planners", "sweep")
-ENTRY_KEYS = ("label", "planner", "options", "time_limit_s", "seeds", "scenarios", "optional")
+TOP_KEYS = ("name", "description", "scenarios", "seeds", "time_limit_s", "max_iterations", "grace_s",
+            "memory_limit_MB", "eval_timeout_s", "plugins", "planners", "sweep")
+ENTRY_KEYS = ("label", "planner", "options", "time_limit_s", "max_iterations", "seeds", "scenarios", "optional")
 
 
 def suite_error(source: str, field: str, reason: str) -> SuiteError:
@@ -136,6 +144,7 @@ class PlannerEntry:
         time_limit_s: planner budget per run, s.
         seeds: the seeds this entry runs.
         scenarios: scenario names this entry runs on (all suite scenarios by default).
+        max_iterations: iteration cap per run (``Budget.max_iterations``), None for none.
     """
 
     label: str
@@ -144,10 +153,14 @@ class PlannerEntry:
     time_limit_s: float
     seeds: tuple[int, ...]
     scenarios: tuple[str, ...]
+    max_iterations: int | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {"label": self.label, "planner": self.planner, "options": dict(self.options),
-                "time_limit_s": self.time_limit_s, "seeds": list(self.seeds), "scenarios": list(self.scenarios)}
+        d = {"label": self.label, "planner": self.planner, "options": dict(self.options),
+             "time_limit_s": self.time_limit_s, "seeds": list(self.seeds), "scenarios": list(self.scenarios)}
+        if self.max_iterations is not None:  # absent when unset: older suites keep their identity
+            d["max_iterations"] = self.max_iterations
+        return d
 
 
 @dataclass(frozen=True)
@@ -181,6 +194,7 @@ class RunSpec:
     memory_limit_MB: float
     eval_timeout_s: float
     plugins: tuple[str, ...] = ()
+    max_iterations: int | None = None
 
     def task(self) -> dict[str, Any]:
         """The picklable dict sent to a worker."""
@@ -335,6 +349,7 @@ def suite_from_dict(raw: dict[str, Any], source: str = "", default_name: str = "
 
     seeds = _seeds(raw.get("seeds", DEFAULTS["seeds"]), source, "seeds")
     time_limit = _number(raw.get("time_limit_s", DEFAULTS["time_limit_s"]), source, "time_limit_s")
+    max_it = _max_iterations(raw["max_iterations"], source, "max_iterations") if "max_iterations" in raw else None
     grace = _number(raw.get("grace_s", DEFAULTS["grace_s"]), source, "grace_s", allow_zero=True)
     mem = _number(raw.get("memory_limit_MB", DEFAULTS["memory_limit_MB"]), source, "memory_limit_MB",
                   allow_zero=True)
@@ -369,7 +384,7 @@ def suite_from_dict(raw: dict[str, Any], source: str = "", default_name: str = "
     entries: list[PlannerEntry] = []
     skipped: list[str] = []
     for i, e in enumerate(entries_raw):
-        entry = _entry(e, i, source, seeds, time_limit, scen_names)
+        entry = _entry(e, i, source, seeds, time_limit, scen_names, max_it)
         if entry is None:
             skipped.append(str(e.get("label", e.get("planner"))))
             continue
@@ -399,8 +414,23 @@ def suite_from_dict(raw: dict[str, Any], source: str = "", default_name: str = "
     return suite
 
 
+def _max_iterations(v: Any, source: str, where: str) -> int:
+    if not _is_int(v) or v < 1:
+        raise suite_error(source, where, f"must be a positive integer (iterations), got {v!r}")
+    return int(v)
+
+
+def max_iterations_refusal(planner: str) -> str | None:
+    """Why ``planner`` cannot take an iteration cap (None when it honours ``Budget.max_iterations``)."""
+    if planner_class(planner).supports_max_iterations:
+        return None
+    able = [p for p in available_planners() if planner_class(p).supports_max_iterations]
+    return (f"planner {planner!r} cannot honour max_iterations (it stops only on time); planners that can: "
+            f"{', '.join(able)}")
+
+
 def _entry(e: dict[str, Any], i: int, source: str, seeds: tuple[int, ...], time_limit: float,
-           scen_names: list[str]) -> PlannerEntry | None:
+           scen_names: list[str], max_it: int | None = None) -> PlannerEntry | None:
     where = f"planners[{i}]"
     for key in e:
         if key not in ENTRY_KEYS:
@@ -427,6 +457,10 @@ def _entry(e: dict[str, Any], i: int, source: str, seeds: tuple[int, ...], time_
         raise suite_error(source, f"{where}.options", f"must be a table of option = value, got {options!r}")
     tl = _number(e["time_limit_s"], source, f"{where}.time_limit_s") if "time_limit_s" in e else time_limit
     es = _seeds(e["seeds"], source, f"{where}.seeds") if "seeds" in e else seeds
+    mi = _max_iterations(e["max_iterations"], source, f"{where}.max_iterations") if "max_iterations" in e else max_it
+    refusal = max_iterations_refusal(pname) if mi is not None else None
+    if refusal:
+        raise suite_error(source, f"{where}.max_iterations" if "max_iterations" in e else "max_iterations", refusal)
     scen = scen_names
     if "scenarios" in e:
         scen = _str_list(e["scenarios"], source, f"{where}.scenarios")
@@ -435,7 +469,7 @@ def _entry(e: dict[str, Any], i: int, source: str, seeds: tuple[int, ...], time_
                 raise suite_error(source, f"{where}.scenarios", f"{s!r} is not one of the suite's scenarios "
                                                                 f"({', '.join(scen_names)})")
     return PlannerEntry(label=label, planner=pname, options=dict(options), time_limit_s=tl, seeds=es,
-                        scenarios=tuple(scen))
+                        scenarios=tuple(scen), max_iterations=mi)
 
 
 # ---------------------------------------------------------------- sweeps and validation
@@ -503,7 +537,7 @@ def expand_suite(suite: Suite) -> list[RunSpec]:
                             options={**e.options, **opoint}, seed=seed, sweep=sweep,
                             scenario_overrides=dict(spoint), time_limit_s=e.time_limit_s, grace_s=suite.grace_s,
                             memory_limit_MB=suite.memory_limit_MB, eval_timeout_s=suite.eval_timeout_s,
-                            plugins=suite.plugins,
+                            plugins=suite.plugins, max_iterations=e.max_iterations,
                         ))
     ids = [r.run_id for r in runs]
     if len(set(ids)) != len(ids):  # cannot happen unless the hash collides
@@ -535,12 +569,37 @@ def validate_suite(suite: Suite) -> None:
                 raise suite_error(src, what, f"{exc}{at}") from None
 
 
+_TIME_TOKEN = re.compile(r"@(\d+(?:\.\d+)?)s(?=$|[-_+,@ (])")
+_ITER_TOKEN = re.compile(r"([@+])(\d+)it(?=$|[-_+,@ (])")
+
+
+def relabel(label: str, time_limit_s: float | None = None, max_iterations: int | None = None) -> str:
+    """``label`` with the budget it names (``@5s``, ``@2000it``, ``@5s+2000it``) set to the given one.
+
+    A label that names no budget is returned unchanged; a time budget gains ``+<N>it`` when an
+    iteration cap is given and the label names none.
+    """
+    out = label
+    if time_limit_s is not None:
+        out = _TIME_TOKEN.sub(lambda m: f"@{time_limit_s:g}s", out)
+    if max_iterations is not None:
+        if _ITER_TOKEN.search(out):
+            out = _ITER_TOKEN.sub(lambda m: f"{m.group(1)}{max_iterations}it", out)
+        else:
+            m = _TIME_TOKEN.search(out)
+            if m:
+                out = out[:m.end()] + f"+{max_iterations}it" + out[m.end():]
+    return out
+
+
 def with_overrides(suite: Suite, scenarios: list[str] | None = None, planners: list[str] | None = None,
-                   seeds: int | None = None, time_limit_s: float | None = None) -> Suite:
-    """The suite with the CLI's ``--scenarios``, ``--planners``, ``--seeds``, ``--time-limit`` applied.
+                   seeds: int | None = None, time_limit_s: float | None = None,
+                   max_iterations: int | None = None) -> Suite:
+    """The suite with the CLI's ``--scenarios``, ``--planners``, ``--seeds``, ``--time-limit``, ``--max-iterations``.
 
     ``planners`` items are suite labels or planner names; a registered planner that the
-    suite does not have is added with its default options.
+    suite does not have is added with its default options. Labels that name a budget are
+    rewritten to the overridden one (:func:`relabel`).
     """
     entries = list(suite.planners)
     scen_names, scen_files = list(suite.scenarios), dict(suite.scenario_files)
@@ -584,6 +643,23 @@ def with_overrides(suite: Suite, scenarios: list[str] | None = None, planners: l
             raise SuiteError(f"--time-limit must be positive, got {time_limit_s}")
         tl = float(time_limit_s)
         entries = [dataclasses.replace(e, time_limit_s=tl) for e in entries]
+    if max_iterations is not None:
+        if not (isinstance(max_iterations, int) and max_iterations >= 1):
+            raise SuiteError(f"--max-iterations must be a positive integer, got {max_iterations}")
+        for e in entries:
+            refusal = max_iterations_refusal(e.planner)
+            if refusal:
+                raise SuiteError(f"--max-iterations: entry {e.label!r}: {refusal}")
+        entries = [dataclasses.replace(e, max_iterations=max_iterations) for e in entries]
+    if time_limit_s is not None or max_iterations is not None:
+        renamed = [dataclasses.replace(e, label=relabel(e.label, time_limit_s, max_iterations)) for e in entries]
+        seen: dict[str, str] = {}
+        for old, new in zip(entries, renamed, strict=True):
+            if new.label in seen:
+                raise SuiteError(f"with the command-line budget, entries {seen[new.label]!r} and {old.label!r} "
+                                 f"both become {new.label!r}; pick one with --planners")
+            seen[new.label] = old.label
+        entries = renamed
     sweep = dict(suite.sweep)
     out = dataclasses.replace(suite, scenarios=tuple(scen_names), scenario_files=scen_files, seeds=new_seeds,
                               time_limit_s=tl, planners=tuple(entries), sweep=sweep)
@@ -599,7 +675,8 @@ def suite_from_meta(d: dict[str, Any]) -> Suite:
     load_plugins(tuple(d.get("plugins", ())))
     entries = tuple(PlannerEntry(label=e["label"], planner=e["planner"], options=dict(e["options"]),
                                  time_limit_s=float(e["time_limit_s"]), seeds=tuple(e["seeds"]),
-                                 scenarios=tuple(e["scenarios"])) for e in d["planners"])
+                                 scenarios=tuple(e["scenarios"]), max_iterations=e.get("max_iterations"))
+                    for e in d["planners"])
     return Suite(name=d["name"], description=d.get("description", ""), source=d.get("source", ""),
                  scenarios=tuple(d["scenarios"]), scenario_files=dict(d["scenario_files"]), seeds=tuple(d["seeds"]),
                  time_limit_s=float(d["time_limit_s"]), grace_s=float(d["grace_s"]),

@@ -56,6 +56,7 @@ RUN_FIELDS: dict[str, Column] = {
     "options": Column("str", "", "JSON object of the planner's full options, sweep values applied"),
     "seed": Column("Int64", "", "random seed given to the planner (Budget.seed)"),
     "time_limit_s": Column("float64", "s", "the planner's time budget (Budget.time_limit_s)"),
+    "max_iterations": Column("Int64", "", "the planner's iteration cap (Budget.max_iterations; empty: none)"),
     "status": Column("str", "", "exact, approximate, failed, timeout, invalid_start, invalid_goal "
                                 "(the planner's PlanStatus), or error, crashed, memory_exceeded (the runner's)"),
     "message": Column("str", "", "why, when the status is not exact (one line)"),

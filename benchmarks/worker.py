@@ -120,6 +120,7 @@ def base_row(task: dict[str, Any]) -> dict[str, Any]:
     row.update(run_id=task["run_id"], run_index=task["index"], suite=task["suite"], scenario=task["scenario"],
                sweep=canonical_json(task["sweep"]), label=task["label"], planner=task["planner"],
                options=canonical_json(task["options"]), seed=task["seed"], time_limit_s=task["time_limit_s"],
+               max_iterations=task.get("max_iterations"),
                message="", stats="{}", finished_at=None)
     return row
 
@@ -199,7 +200,9 @@ def execute_run(task: dict[str, Any], send: Callable[[dict], None] | None = None
         problem = problem_from_dict(table, src, default_name=task["scenario"])
         planner = get_planner(task["planner"], **task["options"])
         row["options"] = canonical_json(dataclasses.asdict(planner.options))
-        budget = Budget(time_limit_s=float(task["time_limit_s"]), seed=int(task["seed"]))
+        max_it = task.get("max_iterations")
+        budget = Budget(time_limit_s=float(task["time_limit_s"]), seed=int(task["seed"]),
+                        max_iterations=None if max_it is None else int(max_it))
     except Exception as exc:
         row.update(status="error", message=f"set-up failed: {_exc_message(exc)}")
         return finish()

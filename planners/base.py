@@ -4,7 +4,7 @@ Every planner is a small object with a ``name`` and ``plan(problem, budget) -> P
 It declares its options as a frozen dataclass (``Options``), so that unknown or badly
 typed options are rejected at construction with the list of valid ones, and its
 capabilities as class flags (anytime, exact on its discretisation, needs a lattice,
-stochastic), in the spirit of OMPL's ``PlannerSpecs``.
+stochastic, honours an iteration cap), in the spirit of OMPL's ``PlannerSpecs``.
 
 The records (:class:`Budget`, :class:`Plan`, :class:`PlanStatus`, the errors) live in
 :mod:`planners.plan` and are re-exported here.
@@ -72,6 +72,8 @@ class Planner(ABC):
     needs_lattice: ClassVar[bool] = False
     stochastic: ClassVar[bool] = False
     produces_trajectory: ClassVar[bool] = False
+    # honours Budget.max_iterations (stops on it, so a seeded run repeats on any machine)
+    supports_max_iterations: ClassVar[bool] = False
 
     def __init__(self, **options: Any) -> None:
         self.options = make_options(self.Options, options, owner=self.name or type(self).__name__)
@@ -212,6 +214,7 @@ def planner_info(name: str) -> dict[str, Any]:
         "exact_on_discretisation": cls.exact_on_discretisation,
         "needs_lattice": cls.needs_lattice,
         "stochastic": cls.stochastic,
+        "supports_max_iterations": cls.supports_max_iterations,
     }
 
 

@@ -234,6 +234,7 @@ def _plan_from_search(problem: Problem, lat: Lattice, ends: _Ends, res: SearchRe
 class _LatticePlanner(Planner):
     exact_on_discretisation = True
     needs_lattice = True
+    supports_max_iterations = True  # Budget.max_iterations caps the search's expansions -> timeout
 
     def _build(self, problem: Problem, resolution_deg: float, deadline: float) -> Lattice:
         return build_lattice(problem, float(np.deg2rad(resolution_deg)), self.options.connectivity,

@@ -228,6 +228,7 @@ class CollocationPlanner(Planner):
 
     name = "collocation"
     Options = CollocationOptions
+    supports_max_iterations = True  # Budget.max_iterations is Ipopt's max_iter
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)

@@ -586,6 +586,7 @@ class OmplPlanner(Planner):
     ompl_class: ClassVar[str] = ""
     spec: ClassVar[OmplPlannerSpec]
     stochastic = True
+    supports_max_iterations = True  # the termination condition stops at Budget.max_iterations
 
     def __init__(self, **options: Any) -> None:
         super().__init__(**options)
