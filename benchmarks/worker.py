@@ -4,7 +4,7 @@
 imports and JIT warm-up once (:func:`worker_startup`), then one task at a time through
 :func:`execute_run`, which builds the problem and planner, plans under the memory limit
 (timed), evaluates the plan and returns its ``runs.csv`` row, its arrays for ``paths/`` and
-its progress rows. :func:`_die_with_parent` makes a child process die with its parent
+its progress rows. :func:`die_with_parent` makes a child process die with its parent
 (also used by ``liftbench arena``'s server).
 """
 
@@ -42,7 +42,7 @@ def utc_now() -> str:
 def worker_main(fd: int) -> None:
     """Entry point of a worker process: warm up, then run tasks received on socket ``fd`` until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the runner's business
-    _die_with_parent()
+    die_with_parent()
     faulthandler.enable()  # a segfault leaves its Python traceback in the worker log
     conn = Connection(fd)
     init = conn.recv()
@@ -64,9 +64,13 @@ def worker_main(fd: int) -> None:
     conn.close()
 
 
-def _die_with_parent() -> None:
-    """Ask Linux to SIGKILL this process when the process (thread) that started it dies."""
-    parent = os.getppid()
+def die_with_parent(expected_parent: int | None = None) -> None:
+    """Ask Linux to SIGKILL this process when the process (thread) that started it dies.
+
+    ``expected_parent``: the parent's pid as the parent knew it (e.g. passed in the environment), so
+    that a parent that died before this call is noticed too (this process then exits at once).
+    """
+    parent = os.getppid() if expected_parent is None else int(expected_parent)
     try:
         import ctypes
 
@@ -81,6 +85,9 @@ def _die_with_parent() -> None:
         threading.Thread(target=watch, daemon=True).start()
     if os.getppid() != parent:
         os._exit(1)
+
+
+_die_with_parent = die_with_parent  # the name it had in benchmarks.runner
 
 
 def worker_startup(plugins: tuple[str, ...] = (), warmup: tuple[str, ...] = ()) -> dict[str, Any]:

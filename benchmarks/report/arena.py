@@ -11,7 +11,10 @@ progress curves of anytime planners, regressions across versions. This command
    path with the port given; the database is passed, as Planner Arena expects, in the
    environment variable ``DATABASE``);
 3. prints the address, opens the user's browser (``webbrowser``) unless ``--no-browser``;
-4. stops the child cleanly on Ctrl-C (terminate, then kill after a grace period).
+4. stops the child cleanly on Ctrl-C (terminate, then kill after a grace period); the child also
+   dies with its parent when the parent is killed outright (SIGKILL): it asks Linux for a
+   parent-death signal (``PR_SET_PDEATHSIG``, :func:`benchmarks.worker.die_with_parent`, as the
+   runner's workers do).
 
 In Planner Arena each scenario x sweep point is a "motion planning problem", each planner
 label a planner, and the metrics (static cost, dynamic cost, toppra duration, path length,
@@ -37,6 +40,7 @@ INSTALL_HINT = "pip install 'liftbench[arena]'"
 HOST = "127.0.0.1"
 STARTUP_TIMEOUT_S = 120.0
 STOP_GRACE_S = 10.0
+PARENT_ENV = "LIFTBENCH_ARENA_PARENT"  # the pid of the `liftbench arena` process, for the server child
 
 
 def arena_available() -> bool:
@@ -95,7 +99,7 @@ def wait_for_port(
 
 def start_server(database: str | Path, port: int, log: str | Path | None = None) -> subprocess.Popen:
     """Start Planner Arena on 127.0.0.1:port serving ``database`` in a child process (not waited for)."""
-    env = dict(os.environ, DATABASE=str(Path(database).resolve()))
+    env = dict(os.environ, DATABASE=str(Path(database).resolve()), **{PARENT_ENV: str(os.getpid())})
     out = open(log, "w", encoding="utf-8") if log is not None else subprocess.DEVNULL
     try:
         return subprocess.Popen(
@@ -330,6 +334,10 @@ def _main(argv: list[str] | None = None) -> int:
     p.add_argument("args", nargs="*")
     a = p.parse_args(argv)
     if a.serve:
+        if os.environ.get(PARENT_ENV):
+            from benchmarks.worker import die_with_parent
+
+            die_with_parent(int(os.environ[PARENT_ENV]))
         _serve(a.port or 8888)
         return 0
     if a.action == "screenshot" and len(a.args) == 2:
