@@ -92,7 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=["grid", "dynamics", "collocation", "rrt", "toppra", "suite", "all"])
     s.add_argument("--json", action="store_true", help="print the figures as JSON")
     s.add_argument("--quick", action="store_true", help="small sizes only (for tests)")
-    s.add_argument("--out", default="results/perf.csv", metavar="FILE", help="CSV output")
+    s.add_argument("--out", metavar="FILE",
+                   help="CSV output (default results/perf.csv; with --quick a run directory "
+                        "results/runs/<timestamp>-perf-quick/perf.csv, never the committed results/perf.csv)")
 
     s = sub.add_parser("arena", help="open a run directory in Planner Arena")
     s.add_argument("dir", help="run directory")

@@ -7,7 +7,9 @@ missing is reported, not fatal. ``what == "all"`` runs every section in order (g
 dynamics, collocation, rrt, toppra, suite). After the sections, :func:`perf_targets` adds
 one row per target of the issue (section ``targets``: measured ratio, target, met or not)
 for the sections that ran. Rows go to the CSV file ``args.out`` (columns: the union of the
-rows' keys) and, with ``--json``, to stdout; each section prints its own table
+rows' keys; default :data:`COMMITTED_PERF`, but with ``--quick`` a run directory
+``results/runs/<timestamp>-perf-quick/`` so that quick figures never replace the committed
+ones, see :func:`perf_out_path`) and, with ``--json``, to stdout; each section prints its own table
 (:data:`FORMATTERS`), the targets' summary last. With grid rows, a log-log plot of time
 against lattice nodes is written next to the CSV (``results/perf_scaling.png``).
 """
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import datetime as _dt
 import importlib
 import json
 import math
@@ -31,6 +34,8 @@ from benchmarks.errors import LiftbenchError
 from benchmarks.perf.common import _fmt
 from benchmarks.perf.grid import plot_scaling
 from benchmarks.perf.targets import perf_targets
+
+COMMITTED_PERF = Path("results/perf.csv")  # the committed figures (full sizes only)
 
 # section name -> "module:function" (function(quick: bool) -> list[dict])
 SECTIONS: dict[str, str] = {
@@ -65,10 +70,31 @@ def section_function(name: str) -> Callable[[bool], list[dict]]:
         raise LiftbenchError(f"perf section {name!r} is not available ({exc})") from exc
 
 
+def perf_out_path(out: str | Path | None, quick: bool) -> Path:
+    """Where ``liftbench perf`` writes its CSV (relative to the working directory).
+
+    ``out`` when given; else :data:`COMMITTED_PERF` for full runs and a fresh run directory
+    ``results/runs/<timestamp>-perf-quick/perf.csv`` for ``--quick``. Quick figures are refused
+    over the committed file (LiftbenchError).
+    """
+    if out is None:
+        if not quick:
+            return COMMITTED_PERF
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        return Path("results") / "runs" / f"{stamp}-perf-quick" / "perf.csv"
+    path = Path(out)
+    if quick and (path.resolve() == COMMITTED_PERF.resolve()
+                  or path.resolve() == scaling_plot_path(COMMITTED_PERF).resolve()):
+        raise LiftbenchError(f"--out {out}: --quick figures would replace the committed {COMMITTED_PERF}; "
+                             "leave --out out (a run directory under results/runs/) or name another file")
+    return path
+
+
 def cmd_perf(args: argparse.Namespace) -> int:
     """``liftbench perf [SECTION|all] [--json] [--quick] [--out FILE]``."""
     what = getattr(args, "what", "all") or "all"
     quick = bool(getattr(args, "quick", False))
+    out = perf_out_path(getattr(args, "out", None), quick)  # checked before the (long) measurements
     names = list(SECTIONS) if what == "all" else [what]
     rows: list[dict] = []
     skipped: dict[str, str] = {}
@@ -82,12 +108,10 @@ def cmd_perf(args: argparse.Namespace) -> int:
             continue
         rows.extend(fn(quick))
     rows.extend(perf_targets(rows))
-    out = getattr(args, "out", None)
+    write_rows(rows, out)
     plot = None
-    if out:
-        write_rows(rows, Path(out))
-        if any(r.get("section") == "grid" and r.get("total_time_s") is not None for r in rows):
-            plot = plot_scaling(rows, scaling_plot_path(Path(out)))
+    if any(r.get("section") == "grid" and r.get("total_time_s") is not None for r in rows):
+        plot = plot_scaling(rows, scaling_plot_path(out))
     if getattr(args, "json", False):
         json.dump({"rows": [_jsonable_row(r) for r in rows], "skipped": skipped,
                    "plot": None if plot is None else str(plot)}, sys.stdout)
@@ -96,8 +120,7 @@ def cmd_perf(args: argparse.Namespace) -> int:
         print(format_rows(rows))
         for name, why in skipped.items():
             print(f"(skipped {name}: {why})")
-        if out:
-            print(f"wrote {out}" + (f" and {plot}" if plot else ""))
+        print(f"wrote {out}" + (f" and {plot}" if plot else ""))
     return 0
 
 
