@@ -28,7 +28,7 @@ import numpy as np
 import pandas as pd
 
 from benchmarks.errors import LiftbenchError
-from benchmarks.stats import median_ci, wilson_interval
+from benchmarks.stats import median_ci, median_ci_rank, wilson_interval
 from benchmarks.tables import (
     RUNS_COLUMNS,
     SUMMARY_COLUMNS,
@@ -247,12 +247,46 @@ def _g(x: Any, digits: int = 4) -> str:
     return f"{x:.{digits}g}"
 
 
+NO_CI_MARK = "†"  # no Markdown meaning, unlike "*"
+
+
+def min_successes_for_ci(confidence: float = 0.95) -> int:
+    """The fewest successes for which the order-statistic interval of a median exists."""
+    return next(n for n in range(1, 100) if median_ci_rank(n, confidence) is not None)
+
+
+def _has_ci(row: pd.Series, q: str) -> bool:
+    # one success is "all equal" to median_ci, but a point is no interval for a single run
+    return row["successes"] >= 2 and not (pd.isna(row[f"{q}_ci_lo"]) or pd.isna(row[f"{q}_ci_hi"]))
+
+
 def _ci(row: pd.Series, q: str) -> str:
+    """Median [lo, hi]; the bare median when the interval is a point (all equal); median* when it is undefined."""
     med, lo, hi = row[f"{q}_median"], row[f"{q}_ci_lo"], row[f"{q}_ci_hi"]
     s = _g(med)
-    if not (pd.isna(lo) or pd.isna(hi)) and not (lo == med == hi):
+    if pd.isna(med):
+        return s
+    if not _has_ci(row, q):
+        return s + NO_CI_MARK
+    if not (lo == med == hi):
         s += f" [{_g(lo)}, {_g(hi)}]"
     return s
+
+
+def _head(q: str, rows: pd.DataFrame, what: str = "median") -> str:
+    """Column header with the quantity's unit, and "[95% CI]" only when some row shows an interval."""
+    unit = RUNS_COLUMNS[q].unit if q in RUNS_COLUMNS else ""
+    shown = any(_has_ci(r, q) and not (r[f"{q}_ci_lo"] == r[f"{q}_median"] == r[f"{q}_ci_hi"])
+                for _, r in rows.iterrows())
+    return f"{q}" + (f" [{unit}]" if unit else "") + f" {what}" + (" [95% CI]" if shown else "")
+
+
+def _no_ci_note(rows: pd.DataFrame, quantities: tuple[str, ...]) -> str:
+    """Why some medians have no interval (empty when every shown median has one)."""
+    if not any(pd.notna(r[f"{q}_median"]) and not _has_ci(r, q) for _, r in rows.iterrows() for q in quantities):
+        return ""
+    return (f"{NO_CI_MARK} no 95 % interval: the order-statistic interval of a median needs at least "
+            f"{min_successes_for_ci()} successes (or at least 2, all equal); fewer here")
 
 
 def _pct(x: Any) -> str:
@@ -292,13 +326,16 @@ def _row_label(row: pd.Series) -> str:
     return row["label"] + (f" ({', '.join(f'{k}={v}' for k, v in opt.items())})" if opt else "")
 
 
+CI_QUANTITIES = ("time_s", "static_cost")  # the summary tables' columns with an interval
+
+
 def _table_rows(rows: pd.DataFrame, wide: bool) -> tuple[list[str], list[list[str]]]:
-    headers = ["planner", "success", "time_s median [95% CI]", "static_cost median [95% CI]"]
+    headers = ["planner", "success", *(_head(q, rows) for q in CI_QUANTITIES)]
     if wide:
-        headers = ["planner", "runs", "success rate [95% CI]", "time_s median [95% CI]",
-                   "static_cost median [95% CI]", "static_cost_smoothed", "dynamic_cost_N2m2s", "toppra_duration_s",
-                   "peak_rss_MB"]
-    headers += ["gap_to_best", "gap_to_lattice_optimum"]
+        headers = ["planner", "runs", "success rate [95% CI]", *(_head(q, rows) for q in CI_QUANTITIES),
+                   *(_head(q, rows, "median").replace(" [95% CI]", "")
+                     for q in ("static_cost_smoothed", "dynamic_cost_N2m2s", "toppra_duration_s", "peak_rss_MB"))]
+    headers += ["gap_to_best [%]", "gap_to_lattice_optimum [%]"]
     body = []
     for _, r in rows.iterrows():
         if wide:
@@ -353,6 +390,9 @@ def format_summary(run: RunData) -> str:
     for title, rows in _blocks(summary):
         headers, body = _table_rows(rows, wide=False)
         lines += ["", title, _text_table(headers, body)]
+        note = _no_ci_note(rows, CI_QUANTITIES)
+        if note:
+            lines.append(note)
     fails = run.runs[~run.runs["status"].isin(["exact"])]
     if len(fails):
         counts = fails["status"].value_counts().to_dict()
@@ -398,6 +438,9 @@ def summary_markdown(run: RunData) -> str:
         lat = rows["lattice_optimum_static_cost"].iloc[0]
         out += ["", f"## {title}", "", f"best static cost {_g(best, 6)}; lattice optimum {_g(lat, 6)}", "",
                 _md_table(headers, body)]
+        note = _no_ci_note(rows, CI_QUANTITIES)
+        if note:
+            out += ["", note]
     fails = run.runs[~success_mask(run.runs)]
     if len(fails):
         out += ["", "## Runs that did not succeed", "",
