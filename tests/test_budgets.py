@@ -150,6 +150,7 @@ def _rows(run_dir: Path, label: str) -> pd.DataFrame:
     return df[df["label"] == label][cols].reset_index(drop=True)
 
 
+@pytest.mark.slow  # two `liftbench run` processes with their JIT warm-up (~20 s on 2 busy cores)
 @pytest.mark.parametrize("label", [
     "rrtstar@300it", "informed_rrtstar@300it", "bitstar@40it",
     "collocation@15it",
@@ -172,3 +173,41 @@ def test_same_seed_and_iteration_budget_give_identical_rows(repeated, label):
     stats = [json.loads(s) for s in read_table(repeated / "a" / "runs.csv").query("label == @label")["stats"]]
     if label.startswith(("rrtstar", "informed", "bitstar")):
         assert all(s["stop_reason"] == "iterations" for s in stats), stats
+
+
+# ---------------------------------------------------------------- the planners honour the cap
+
+
+@pytest.mark.parametrize("name", ["dijkstra", "astar", "modified_dijkstra"])
+def test_lattice_expansions_stop_at_max_iterations(name):
+    from benchmarks.scenarios import load_scenario
+    from planners.base import Budget, PlanStatus, get_planner
+
+    problem = load_scenario("thesis-lift")
+    planner = get_planner(name, resolution_deg=10)
+    full = planner.plan(problem, Budget(time_limit_s=60))
+    assert full.status is PlanStatus.EXACT and full.stats["expanded"] > 20
+    capped = planner.plan(problem, Budget(time_limit_s=60, max_iterations=20))
+    assert capped.status is PlanStatus.TIMEOUT and capped.waypoints is None
+    assert "expansion limit" in capped.message
+    ample = planner.plan(problem, Budget(time_limit_s=60, max_iterations=10 * full.stats["expanded"]))
+    assert ample.status is PlanStatus.EXACT and ample.cost == full.cost
+
+
+def test_ompl_stops_on_the_iteration_count():
+    pytest.importorskip("ompl")
+    from benchmarks.scenarios import load_scenario
+    from planners.base import Budget, get_planner
+
+    plan = get_planner("rrtstar").plan(load_scenario("two-link"), Budget(time_limit_s=60, seed=3, max_iterations=250))
+    assert plan.stats["stop_reason"] == "iterations" and plan.stats["iterations"] == 250
+
+
+def test_plan_command_takes_max_iterations(capsys):
+    from benchmarks.cli import main
+
+    assert main(["plan", "thesis-lift", "--planner", "dijkstra", "--set", "resolution_deg=10",
+                 "--max-iterations", "20"]) == 1
+    assert "timeout (expansion limit reached" in capsys.readouterr().out
+    assert main(["plan", "two-link", "--planner", "test_straight", "--max-iterations", "20"]) == 2
+    assert "planner 'test_straight' cannot honour max_iterations" in capsys.readouterr().err

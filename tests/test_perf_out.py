@@ -54,7 +54,13 @@ def test_perf_quick_leaves_git_status_and_the_committed_csv_alone():
     finally:
         if written.parent.name.endswith("-perf-quick"):
             shutil.rmtree(written.parent, ignore_errors=True)
-    proc = subprocess.run([sys.executable, "-m", "benchmarks.cli", "perf", "dynamics", "--quick", "--out",
-                           "results/perf.csv"], cwd=REPO, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 2 and "would replace the committed" in proc.stderr
+
+
+def test_perf_quick_over_the_committed_csv_is_refused_before_measuring(monkeypatch, capsys):
+    from benchmarks.cli import main
+
+    monkeypatch.chdir(REPO)
+    committed = _digest(REPO / COMMITTED_PERF)
+    assert main(["perf", "dynamics", "--quick", "--out", "results/perf.csv"]) == 2
+    assert "would replace the committed" in capsys.readouterr().err
     assert _digest(REPO / COMMITTED_PERF) == committed
