@@ -293,12 +293,16 @@ def empty_frame(columns: Mapping[str, Column]) -> pd.DataFrame:
     return pd.DataFrame({name: pd.Series([], dtype=col.dtype) for name, col in columns.items()})
 
 
-def read_table(path: Path, columns: Mapping[str, Column] | None = None) -> pd.DataFrame:
+def read_table(path: Path, columns: Mapping[str, Column] | None = None,
+               only: Iterable[str] | None = None) -> pd.DataFrame:
     """Read a table written by this module and check it against its declaration.
 
     Args:
         path: the CSV file; its name selects the declaration when ``columns`` is None.
         columns: the declared columns (default: :data:`TABLES` by file name).
+        only: read just these declared columns; the file must have them (in any order) and
+            may have others (a table written by an older or newer liftbench, e.g. for
+            ``liftbench compare``).
 
     Raises:
         TableError: naming the file and the column when the header differs from the
@@ -316,7 +320,16 @@ def read_table(path: Path, columns: Mapping[str, Column] | None = None) -> pd.Da
         raise TableError(f"{path}: cannot read: {exc}") from None
     if header is None:
         raise TableError(f"{path}: empty file (no header)")
-    if header != list(columns):
+    if only is not None:
+        wanted = list(dict.fromkeys(only))
+        undeclared = [c for c in wanted if c not in columns]
+        if undeclared:
+            raise TableError(f"{path}: no declared column(s) {', '.join(undeclared)}")
+        missing = [c for c in wanted if c not in header]
+        if missing:
+            raise TableError(f"{path}: lacks column(s) {', '.join(missing)}")
+        columns = {c: columns[c] for c in wanted}
+    elif header != list(columns):
         missing = [c for c in columns if c not in header]
         extra = [c for c in header if c not in columns]
         what = []
@@ -328,7 +341,8 @@ def read_table(path: Path, columns: Mapping[str, Column] | None = None) -> pd.Da
             what.append("columns in another order")
         raise TableError(f"{path}: columns differ from the declared schema: {'; '.join(what)}")
     na = {name: [""] for name, col in columns.items() if col.dtype != "str"}
-    raw = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=na)
+    raw = pd.read_csv(path, dtype=str, keep_default_na=False, na_values=na,
+                      usecols=None if only is None else list(columns))
     out = {}
     for name, col in columns.items():
         s = raw[name]

@@ -237,3 +237,20 @@ def test_a_seeded_suite_run_twice_compares_same_everywhere(tmp_path):
     df = read_table(tmp_path / "cmp.csv", COMPARE_COLUMNS)
     assert len(df) == 2 * 3 * 5 and set(df["verdict"]) == {"same"}, df[df["verdict"] != "same"]
     assert (df.loc[df["quantity"] != "success_rate", "test"] == "identical").all()
+
+
+def test_a_run_of_another_version_compares(synthetic, tmp_path):
+    """runs.csv with a column fewer and one more (an older or newer liftbench) still compares; a missing
+    needed column is named."""
+    root, _ = synthetic
+    raw = pd.read_csv(root / "a" / "runs.csv", dtype=str, keep_default_na=False)
+    other = tmp_path / "old"
+    other.mkdir()
+    raw.drop(columns=["max_iterations", "eval_time_s"]).assign(future_metric="1").to_csv(other / "runs.csv",
+                                                                                       index=False)
+    pd.testing.assert_frame_equal(compare_runs(root / "a", other).rows, compare_runs(root / "a", root / "a").rows)
+    raw.drop(columns=["static_cost"]).to_csv(other / "runs.csv", index=False)
+    from benchmarks.tables import TableError
+
+    with pytest.raises(TableError, match=r"old/runs\.csv: lacks column\(s\) static_cost"):
+        compare_runs(root / "a", other)

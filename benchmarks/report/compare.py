@@ -50,8 +50,8 @@ import pandas as pd
 from scipy import stats as _sps
 
 from benchmarks.errors import LiftbenchError
-from benchmarks.report.summary import RunData, _md_table, _text_table, load_run, success_mask, sweep_text
-from benchmarks.tables import RUNS_COLUMNS, Column, write_table
+from benchmarks.report.summary import RunData, _md_table, _text_table, success_mask, sweep_text
+from benchmarks.tables import RUNS_COLUMNS, Column, read_table, write_table
 
 DEFAULT_METRICS: tuple[str, ...] = ("static_cost", "static_cost_smoothed", "dynamic_cost_N2m2s", "toppra_duration_s")
 EXACT_LIMIT = 10_000  # m * n up to which the Mann-Whitney null distribution is computed exactly
@@ -313,14 +313,33 @@ def check_metrics(metrics: list[str] | tuple[str, ...]) -> tuple[str, ...]:
     return tuple(dict.fromkeys(metrics))
 
 
+KEY_COLUMNS = ("scenario", "sweep", "label", "planner", "status", "valid")
+
+
+def _runs_of(run: RunData | Path | str, metrics: tuple[str, ...]) -> tuple[Path, pd.DataFrame]:
+    """(directory, runs.csv with the columns compare needs); a run of another liftbench version reads too."""
+    if isinstance(run, RunData):
+        return run.dir, run.runs
+    d = Path(run)
+    if not (d / "runs.csv").exists():
+        raise LiftbenchError(f"{d}: not a run directory (no runs.csv)")
+    return d, read_table(d / "runs.csv", RUNS_COLUMNS, only=(*KEY_COLUMNS, *metrics))
+
+
 def compare_runs(a: RunData | Path | str, b: RunData | Path | str, metrics: tuple[str, ...] = DEFAULT_METRICS,
                  alpha: float = 0.05) -> Comparison:
-    """Compare run B against run A (see the module docstring)."""
+    """Compare run B against run A (see the module docstring).
+
+    ``a`` and ``b``: run directories (only the columns compare needs are read, so a run written
+    by another liftbench version compares too) or :class:`RunData`.
+    """
     if not 0 < alpha < 1:
         raise LiftbenchError(f"--alpha must be in (0, 1), got {alpha}")
     metrics = check_metrics(metrics)
-    ra = a if isinstance(a, RunData) else load_run(a)
-    rb = b if isinstance(b, RunData) else load_run(b)
+    dir_a, runs_a = _runs_of(a, metrics)
+    dir_b, runs_b = _runs_of(b, metrics)
+    ra = RunData(dir=dir_a, meta={}, runs=runs_a, progress=pd.DataFrame(), summary=None)
+    rb = RunData(dir=dir_b, meta={}, runs=runs_b, progress=pd.DataFrame(), summary=None)
     ka, kb = _keys(ra.runs), _keys(rb.runs)
     oka, okb = success_mask(ra.runs), success_mask(rb.runs)
     order_a, order_b = list(dict.fromkeys(ka)), list(dict.fromkeys(kb))
@@ -454,9 +473,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
     metrics = DEFAULT_METRICS
     if args.metric:
         metrics = tuple(m.strip() for m in args.metric.split(",") if m.strip())
-    for d in (args.dir_a, args.dir_b):
-        if not Path(d, "runs.csv").exists():
-            raise LiftbenchError(f"{d}: not a run directory (no runs.csv)")
     cmp = compare_runs(args.dir_a, args.dir_b, metrics=metrics, alpha=float(args.alpha))
     print(format_comparison(cmp))
     for out in args.out or []:
