@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from dynamics._kernels import static_torques_kernel
+from dynamics._kernels import joint_positions_kernel, static_torques_kernel
 
 
 def rnea(
@@ -112,6 +112,7 @@ class PlanarArm:
     payload: float = 0.0
     gravity: float = 9.81
     _k: np.ndarray = field(init=False, repr=False, compare=False)
+    _lengths: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __init__(
         self, lengths: Sequence[float], masses: Sequence[float], payload: float = 0.0, gravity: float = 9.81
@@ -133,6 +134,7 @@ class PlanarArm:
         object.__setattr__(self, "payload", float(payload))
         object.__setattr__(self, "gravity", float(gravity))
         object.__setattr__(self, "_k", self._gravity_coefficients())
+        object.__setattr__(self, "_lengths", np.asarray(lengths, dtype=float))
 
     @property
     def n(self) -> int:
@@ -155,11 +157,11 @@ class PlanarArm:
 
     def joint_positions(self, q: np.ndarray) -> np.ndarray:
         """Base, joints and tip in the arm's plane, m; (..., n) -> (..., n+1, 2)."""
-        phi = self.absolute_angles(q)
-        L = np.asarray(self.lengths)
-        seg = np.stack([L * np.cos(phi), L * np.sin(phi)], axis=-1)  # (..., n, 2)
-        zeros = np.zeros((*seg.shape[:-2], 1, 2))
-        return np.concatenate([zeros, np.cumsum(seg, axis=-2)], axis=-2)
+        q = np.ascontiguousarray(q, dtype=float)
+        self._check_shape(q)
+        flat = q.reshape(-1, self.n)
+        out = joint_positions_kernel(flat, self._lengths, np.empty((flat.shape[0], self.n + 1, 2)))
+        return out.reshape(*q.shape[:-1], self.n + 1, 2)
 
     def tip(self, q: np.ndarray) -> np.ndarray:
         """End-effector (payload) position, m; (..., n) -> (..., 2)."""

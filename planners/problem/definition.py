@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from dynamics.arm import PlanarArm
-from planners.problem.obstacles import Box, Obstacle
+from planners.problem.motion import INVALID, TOL_M, TOL_NM, VALID, ValidityData
+from planners.problem.obstacles import Obstacle
 from planners.problem.static_cost import pair_weights, segment_costs
 
 DEFAULT_COST_STEP_RAD = float(np.deg2rad(0.5))
@@ -36,7 +37,8 @@ class Problem:
         duration_s: T for time-based objectives (fixed-T law, collocation), s.
         torque_weight: W, per-joint weights of the torque objective, shape (n,).
         length_weight: weight on joint-space arc length, (N·m)^2 (same units as the rate).
-        motion_resolution_rad: largest joint step (inf-norm) between validity checks along a motion.
+        motion_resolution_rad: sampling step (inf-norm) of densely sampled motion quantities (the
+            evaluator's clearance and torque peaks, drawings); validity itself is certified, not sampled.
         cost_step_rad: largest joint step (2-norm) of the trapezoid rule in :meth:`path_static_cost`.
         name, description: for tables; source: the scenario file it came from.
     """
@@ -78,6 +80,8 @@ class Problem:
             raise ValueError("q_min must be below q_max for every joint")
         if np.any(self.tau_max <= 0):
             raise ValueError("tau_max must be positive for every joint")
+        if not (self.link_radius_m >= 0):
+            raise ValueError(f"link_radius_m must be >= 0, got {self.link_radius_m!r}")
 
     @property
     def n(self) -> int:
@@ -100,18 +104,25 @@ class Problem:
     def link_clearances(self, q: np.ndarray, depth: bool = True) -> np.ndarray:
         """Signed distance of each thickened link to the nearest obstacle, m; (..., n) -> (..., n).
 
-        ``depth=False``: where a link overlaps a box, -link_radius_m instead of the (costly)
-        penetration depth; the sign, and so validity, is the same.
+        ``depth=False``: where a link overlaps a box, -link_radius_m instead of the
+        penetration depth; the sign, and so validity, is the same. Stock obstacles go through
+        the compiled kernels (:mod:`planners.problem.motion`), others through their own
+        ``segment_distance``.
         """
         q = np.asarray(q, dtype=float)
-        pts = self.arm.joint_positions(q)
-        a, b = pts[..., :-1, :], pts[..., 1:, :]
-        d = np.full(q.shape, np.inf)
-        for ob in self.obstacles:
-            # only a Box has a costly depth; other obstacles (a user's too) keep the 2-argument call
-            d = np.minimum(d, ob.segment_distance(a, b, depth=False) if not depth and isinstance(ob, Box)
-                           else ob.segment_distance(a, b))
-        return d - self.link_radius_m
+        data = self.validity_data()
+        flat = q.reshape(-1, self.n)
+        d = data.clearances(flat, depth).reshape(q.shape)
+        if data.others:
+            pts = self.arm.joint_positions(q)
+            a, b = pts[..., :-1, :], pts[..., 1:, :]
+            for ob in data.others:  # a user's obstacle may take only (a, b)
+                d = np.minimum(d, np.asarray(ob.segment_distance(a, b)) - self.link_radius_m)
+        return d
+
+    def validity_data(self) -> ValidityData:
+        """The constants of validity packed for the compiled kernels (built on each call: cheap)."""
+        return ValidityData.of(self)
 
     def clearance(self, q: np.ndarray) -> np.ndarray:
         """Signed distance of the arm to the nearest obstacle, m (inf without obstacles); (..., n) -> (...)."""
@@ -167,28 +178,64 @@ class Problem:
         return "; ".join(reasons)
 
     def motion_valid(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
-        """Is the straight joint-space motion qa -> qb valid at ``motion_resolution_rad``? (..., n) -> (...).
+        """Is the straight joint-space motion qa -> qb certified valid? (..., n) -> (...).
 
-        Both ends and intermediate points no more than the resolution apart (inf-norm)
-        are checked. In a batch, every motion is sampled as finely as the longest one.
+        The certified check of :mod:`planners.problem.motion`: True only when a conservative
+        bound proves every configuration of the continuous segment valid (joint bounds, static
+        torques, collisions); False when a configuration on it is invalid, or when it comes
+        within the check's tolerance (``TOL_M`` m, ``TOL_NM`` N·m) of an obstacle or a limit.
         """
+        verdict, _ = self.motion_verdicts(qa, qb)
+        return verdict == VALID
+
+    def motion_verdicts(self, qa: np.ndarray, qb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The certified check's verdicts (VALID, INVALID, BELOW_TOLERANCE; int8) and witness
+        parameters s in [0, 1] of the motions qa -> qb; (..., n) -> ((...), (...))."""
         qa, qb = np.broadcast_arrays(np.asarray(qa, dtype=float), np.asarray(qb, dtype=float))
-        if qa.size == 0:
-            return np.ones(qa.shape[:-1], dtype=bool)
-        steps = int(np.ceil(np.max(np.abs(qb - qa)) / self.motion_resolution_rad)) if qa.size else 0
-        steps = max(steps, 1)
-        ok = self.is_valid(qa) & self.is_valid(qb)
-        for k in range(1, steps):
-            t = k / steps
-            ok &= self.is_valid(qa + t * (qb - qa))
-        return ok
+        if qa.shape[-1:] != (self.n,):
+            raise ValueError(f"motions must be (..., {self.n}), got {qa.shape}")
+        shape = qa.shape[:-1]
+        verdict, witness = self.validity_data().motions(qa.reshape(-1, self.n), qb.reshape(-1, self.n))
+        return verdict.reshape(shape), witness.reshape(shape)
+
+    def motion_invalid_reason(self, qa: np.ndarray, qb: np.ndarray) -> str:
+        """Why the motion qa -> qb ((n,) each) is not certified, in words; '' when it is."""
+        qa = np.asarray(qa, dtype=float).reshape(-1)
+        qb = np.asarray(qb, dtype=float).reshape(-1)
+        verdict, s = self.motion_verdicts(qa, qb)
+        if int(verdict) == VALID:
+            return ""
+        q = qa + float(s) * (qb - qa)
+        at = f"at {np.round(np.rad2deg(q), 3).tolist()} deg (s = {float(s):.4g} along the motion)"
+        if int(verdict) == INVALID:
+            return f"{self.invalid_reason(q) or 'invalid configuration'} {at}"
+        tm = self.tau_max - np.abs(self.arm.static_torques(q))
+        words = [f"joint {j + 1} within {tm[j]:.3g} N·m of its torque limit" for j in range(self.n) if tm[j] < 1e-3]
+        if self.obstacles:
+            c = self.link_clearances(q)
+            words += [f"link {i + 1} within {c[i] * 1e3:.3g} mm of an obstacle" for i in range(self.n) if c[i] < 1e-3]
+        return (f"not certified: {', '.join(words) or 'near an obstacle or a limit'} {at}, below the check's "
+                f"tolerance ({TOL_M * 1e3:g} mm, {TOL_NM:g} N·m)")
 
     def path_valid(self, waypoints: np.ndarray) -> bool:
-        """Every segment of a (k, n) path is a valid motion."""
+        """Every segment of a (k, n) path is a certified valid motion (one point: a valid configuration)."""
         w = np.asarray(waypoints, dtype=float)
         if len(w) == 1:
             return bool(self.is_valid(w[0]))
         return bool(np.all(self.motion_valid(w[:-1], w[1:])))
+
+    def path_invalid_reason(self, waypoints: np.ndarray) -> str:
+        """Why a (k, n) path is not certified valid: its first failing segment and where; '' when valid."""
+        w = np.asarray(waypoints, dtype=float)
+        if len(w) == 1:
+            return self.invalid_reason(w[0])
+        verdict, _ = self.motion_verdicts(w[:-1], w[1:])
+        bad = np.flatnonzero(verdict != VALID)
+        if bad.size == 0:
+            return ""
+        k = int(bad[0])
+        more = f" ({bad.size} of {len(w) - 1} segments fail)" if bad.size > 1 else ""
+        return f"segment {k + 1} of {len(w) - 1}: {self.motion_invalid_reason(w[k], w[k + 1])}{more}"
 
     # ----------------------------------------------------------- objective
 

@@ -1,0 +1,442 @@
+"""The certified motion check, and the one compiled validity of a configuration.
+
+Everything that decides validity calls the compiled code here: ``Problem.is_valid``,
+``collision_free``, ``link_clearances``, ``motion_valid`` and ``path_valid`` (batched), and the
+scalar callbacks OMPL calls (:mod:`planners.sampling.ompl_callbacks`), so that there is one copy
+of each formula: the static torques are :func:`dynamics._kernels.static_torques_kernel`, the
+link positions :func:`dynamics._kernels.joint_positions_kernel`, the distances the kernels
+of :mod:`planners.problem.obstacles`.
+
+**Verdicts.** :func:`certify_motion` answers, for the straight joint-space motion
+q(s) = q_a + s (q_b - q_a), s in [0, 1]:
+
+* ``VALID``: certified: every configuration of the continuous segment is inside the joint
+  bounds, holds its static torques within the limits and keeps every thickened link off every
+  obstacle (by the bound below, not by samples);
+* ``INVALID``: a witness s whose configuration is invalid (``Problem.is_valid`` is False there);
+* ``BELOW_TOLERANCE``: conservatively invalid: the segment could not be certified with
+  sub-segments so short that no link point moves more than ``TOL_M`` = 1e-6 m (1 µm) and no
+  static torque changes by more than ``TOL_NM`` = 1e-6 N·m over one of them. This only happens
+  when the motion comes within about those tolerances of touching an obstacle or of a torque
+  limit; the witness is the configuration where it does.
+
+**The bound.** Let phi_j = q_1 + ... + q_j be the absolute angle of link j. Along a
+sub-segment [s0, s1] of width w each phi_j moves linearly by w dphi_j, with
+dphi_j = |sum_{l <= j} (q_b - q_a)_l|.
+
+* Torques. tau_i(q) = sum_{j >= i} k_j cos phi_j (ERRATA sec. 4), so
+  |d tau_i / ds| <= sum_{j >= i} |k_j| dphi_j and over the sub-segment tau_i changes by at most
+  B_i = w sum_{j >= i} |k_j| dphi_j. The margin m_i = tau_max_i - |tau_i| is then bounded below by
+  two lines, m_i(s) >= m_i(s0) - (s - s0) B_i / w and m_i(s) >= m_i(s1) - (s1 - s) B_i / w; the
+  larger of the two is smallest where they cross, at (m_i(s0) + m_i(s1) - B_i) / 2. So
+  m_i(s0) + m_i(s1) > B_i proves |tau_i| < tau_max_i on the whole sub-segment.
+* Collisions. A point of link l is p = sum_{l' < l} L_l' u(phi_l') + t L_l u(phi_l), t in [0, 1],
+  with u(phi) = (cos phi, sin phi), |du/dphi| = 1; it moves by at most
+  D_l = w sum_{l' <= l} L_l' dphi_l' over the sub-segment. The distance from a set of points
+  to an obstacle is 1-Lipschitz in every point (it changes by at most the largest displacement),
+  and the kernels' clearances c_l (segment distance minus link radius) are exact when apart, so
+  c_l(s) >= c_l(s0) - (s - s0) D_l / w and >= c_l(s1) - (s1 - s) D_l / w, and
+  c_l(s0) + c_l(s1) > D_l proves link l clear on the whole sub-segment.
+* Joint bounds. The joint box is convex: a segment whose ends are inside stays inside.
+
+**Subdivision.** If every joint and link passes its test on [0, 1] the motion is certified.
+Otherwise the midpoint is evaluated: invalid there ends the check with that witness; else both
+halves are checked the same way (depth first). A sub-segment whose failing tests all have
+bounds below the tolerances is not split further (``BELOW_TOLERANCE``). Rounding: B and D are
+inflated by a relative 1e-9, and each end's margins lowered by 1e-12 m (clearances) and
+1e-12 (1 + sum |k_j|) N·m (torques), far above the float64 error of the kernels (about 1e-15
+relative), so rounding cannot certify an invalid segment.
+
+A problem whose obstacles include kinds other than circle, box and floor runs the same
+subdivision (:func:`certify_motion_py`, the uncompiled source of the compiled function) in
+Python, with the obstacles' own ``segment_distance``; the certificate then assumes that
+method returns the exact signed distance, or a lower bound of it.
+
+:func:`sampled_motion_valid_reference` is the old sampled check (1 degree, inf-norm). It is
+**not a validity check**: it is kept only as the reference that ``liftbench perf`` measures the
+certified check against.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+from numba import njit
+
+from dynamics._kernels import joint_positions_kernel, static_torques_kernel
+from planners.problem.obstacles import (
+    box_segment_distance,
+    circle_segment_distance,
+    floor_segment_distance,
+    pack_obstacles,
+)
+
+VALID, INVALID, BELOW_TOLERANCE = 1, 0, -1
+VERDICTS = {VALID: "valid", INVALID: "invalid", BELOW_TOLERANCE: "below_tolerance"}
+#: certification tolerance on link-point movement per sub-segment, m (1 µm)
+TOL_M = 1e-6
+#: certification tolerance on the static torque change per sub-segment, N·m
+TOL_NM = 1e-6
+BOUND_TOL_RAD = 1e-12  # as Problem.in_bounds
+_STACK = 64  # sub-segments pending at once; a width of 2^-62 is far below any tolerance
+_EPS_M = 1e-12
+_REL = 1e-9
+
+
+# ----------------------------------------------------------------------------- one configuration
+
+
+@njit(cache=True)
+def link_clearance(c, pos, r, l, depth):  # pragma: no cover - compiled
+    """Clearance of link l (row r of joint positions ``pos`` (m, n+1, 2)): min distance - link radius, m."""
+    circles, boxes, floors, radius = c[3], c[4], c[5], c[6]
+    ax, ay, bx, by = pos[r, l, 0], pos[r, l, 1], pos[r, l + 1, 0], pos[r, l + 1, 1]
+    d = np.inf
+    for i in range(circles.shape[0]):
+        d = min(d, circle_segment_distance(circles[i, 0], circles[i, 1], circles[i, 2], ax, ay, bx, by))
+    for i in range(boxes.shape[0]):
+        d = min(d, box_segment_distance(boxes[i, 0], boxes[i, 1], boxes[i, 2], boxes[i, 3], ax, ay, bx, by, depth))
+    for i in range(floors.shape[0]):
+        d = min(d, floor_segment_distance(floors[i], ay, by))
+    return d - radius
+
+
+@njit(cache=True)
+def stock_margins(c, q, pos, tm, cm):  # pragma: no cover - compiled
+    """Torque margins tm (n,) = tau_max - |tau|, N·m, and link clearances cm (n,), m, of one q (n,).
+
+    ``c`` = (k, tau_max, lengths, circles, boxes, floors, link_radius), see :class:`ValidityData`;
+    ``pos`` a (1, n+1, 2) work array. Returns whether q is valid apart from its joint bounds
+    (every |tau_j| <= tau_max_j and every clearance > 0, the rule of ``Problem.valid_from``).
+    """
+    n = q.shape[0]
+    static_torques_kernel(q.reshape((1, n)), c[0], tm.reshape((1, n)))
+    tau_max = c[1]
+    ok = True
+    for i in range(n):
+        tm[i] = tau_max[i] - abs(tm[i])
+        if not (tm[i] >= 0.0):
+            ok = False
+    if c[3].shape[0] + c[4].shape[0] + c[5].shape[0] == 0:
+        for i in range(n):
+            cm[i] = np.inf
+        return ok
+    joint_positions_kernel(q.reshape((1, n)), c[2], pos)
+    for i in range(n):
+        cm[i] = link_clearance(c, pos, 0, i, False)
+        if not (cm[i] > 0.0):
+            ok = False
+    return ok
+
+
+@njit(cache=True)
+def clearance_rows(c, Q, depth, out):  # pragma: no cover - compiled
+    """Link clearances (m, n) of the configurations Q (m, n), m; ``depth``: boxes' penetration depth."""
+    m, n = Q.shape
+    pos = np.empty((m, n + 1, 2))
+    joint_positions_kernel(Q, c[2], pos)
+    for r in range(m):
+        for i in range(n):
+            out[r, i] = link_clearance(c, pos, r, i, depth)
+    return out
+
+
+def _in_bounds(lo, hi, q):
+    for j in range(q.shape[0]):
+        if not (q[j] >= lo[j] - BOUND_TOL_RAD and q[j] <= hi[j] + BOUND_TOL_RAD):
+            return False
+    return True
+
+
+in_bounds_nb = njit(cache=True)(_in_bounds)
+
+
+# ----------------------------------------------------------------------------- the certified motion
+
+
+def certify_motion_py(evaluate, c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
+    """The certified check of the motion qa -> qb ((n,) each, rad); see the module docstring.
+
+    Args:
+        evaluate: ``evaluate(c, q, pos, tm, cm) -> bool`` filling the torque margins tm (N·m)
+            and link clearances cm (m) of q (:func:`stock_margins`, or a Python function).
+        c: the constants ``evaluate`` reads; kabs: |k_j| (n,), N·m; lengths: L_j (n,), m;
+        lo, hi: joint bounds (n,), rad; tol_m, tol_nm: the tolerances, m and N·m.
+        witness: (1,) array; receives the witness parameter s in [0, 1] (INVALID, BELOW_TOLERANCE).
+
+    Returns:
+        VALID, INVALID or BELOW_TOLERANCE.
+    """
+    n = qa.shape[0]
+    witness[0] = 0.0
+    if not in_bounds_nb(lo, hi, qa):
+        return INVALID
+    if not in_bounds_nb(lo, hi, qb):
+        witness[0] = 1.0
+        return INVALID
+    dq = np.empty(n)
+    B = np.empty(n)
+    D = np.empty(n)
+    phi = 0.0
+    reach = 0.0
+    for j in range(n):
+        dq[j] = qb[j] - qa[j]
+        phi += dq[j]
+        reach += lengths[j] * abs(phi)
+        D[j] = reach * (1.0 + _REL)
+        B[j] = abs(phi)  # dphi_j for now
+    eps_t = 1e-12
+    acc = 0.0
+    for j in range(n - 1, -1, -1):
+        acc += kabs[j] * B[j]
+        eps_t += 1e-12 * kabs[j]
+        B[j] = acc * (1.0 + _REL)
+    pos = np.empty((1, n + 1, 2))
+    S0 = np.empty(_STACK)
+    S1 = np.empty(_STACK)
+    TA = np.empty((_STACK, n))
+    CA = np.empty((_STACK, n))
+    TB = np.empty((_STACK, n))
+    CB = np.empty((_STACK, n))
+    q = np.empty(n)
+    tm = np.empty(n)
+    cm = np.empty(n)
+    for j in range(n):
+        q[j] = qa[j]
+    if not evaluate(c, q, pos, tm, cm):
+        return INVALID
+    for j in range(n):
+        TA[0, j] = tm[j]
+        CA[0, j] = cm[j]
+        q[j] = qb[j]
+    if not evaluate(c, q, pos, tm, cm):
+        witness[0] = 1.0
+        return INVALID
+    for j in range(n):
+        TB[0, j] = tm[j]
+        CB[0, j] = cm[j]
+    S0[0] = 0.0
+    S1[0] = 1.0
+    sp = 1
+    while sp > 0:
+        sp -= 1
+        s0 = S0[sp]
+        s1 = S1[sp]
+        w = s1 - s0
+        fail = False
+        split = False
+        worst = np.inf
+        worst_s = s0
+        for i in range(n):
+            bound = B[i] * w
+            if TA[sp, i] + TB[sp, i] - 2.0 * eps_t <= bound:
+                fail = True
+                if bound > tol_nm:
+                    split = True
+                if TA[sp, i] < worst:
+                    worst, worst_s = TA[sp, i], s0
+                if TB[sp, i] < worst:
+                    worst, worst_s = TB[sp, i], s1
+        for i in range(n):
+            bound = D[i] * w
+            if CA[sp, i] + CB[sp, i] - 2.0 * _EPS_M <= bound:
+                fail = True
+                if bound > tol_m:
+                    split = True
+                if CA[sp, i] < worst:
+                    worst, worst_s = CA[sp, i], s0
+                if CB[sp, i] < worst:
+                    worst, worst_s = CB[sp, i], s1
+        if not fail:
+            continue
+        if not split or sp + 2 > _STACK:
+            witness[0] = worst_s
+            return BELOW_TOLERANCE
+        sm = 0.5 * (s0 + s1)
+        for j in range(n):
+            q[j] = qa[j] + sm * dq[j]
+        if not evaluate(c, q, pos, tm, cm):
+            witness[0] = sm
+            return INVALID
+        # left half [s0, sm] goes on top (checked next), right half [sm, s1] below it
+        S0[sp + 1] = s0
+        S1[sp + 1] = sm
+        S0[sp] = sm
+        for j in range(n):
+            TA[sp + 1, j] = TA[sp, j]
+            CA[sp + 1, j] = CA[sp, j]
+            TB[sp + 1, j] = tm[j]
+            CB[sp + 1, j] = cm[j]
+            TA[sp, j] = tm[j]
+            CA[sp, j] = cm[j]
+        sp += 2
+    return VALID
+
+
+certify_motion = njit(cache=True)(certify_motion_py)
+
+
+def motion_rows_py(evaluate, c, kabs, lengths, lo, hi, QA, QB, tol_m, tol_nm, verdict, witness):
+    """:func:`certify_motion` for each row of QA, QB (m, n); writes verdict (m,) int8 and witness s (m,)."""
+    w = np.empty(1)
+    for r in range(QA.shape[0]):
+        verdict[r] = certify_motion(evaluate, c, kabs, lengths, lo, hi, QA[r], QB[r], tol_m, tol_nm, w)
+        witness[r] = w[0]
+
+
+motion_rows = njit(cache=True)(motion_rows_py)
+
+
+@njit(cache=True)
+def motion_tuple(evaluate, c, kabs, lengths, lo, hi, tol_m, tol_nm, q):  # pragma: no cover - compiled
+    """OMPL's motion callback: is the motion q[:n] -> q[n:] (a tuple of 2n floats) certified valid?"""
+    n = len(q) // 2
+    qa = np.empty(n)
+    qb = np.empty(n)
+    for j in range(n):
+        qa[j] = q[j]
+        qb[j] = q[n + j]
+    w = np.empty(1)
+    return certify_motion(evaluate, c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, w) == VALID
+
+
+@njit(cache=True)
+def state_tuple(evaluate, c, lo, hi, q):  # pragma: no cover - compiled
+    """OMPL's state callback: is the configuration q (a tuple of n floats) valid?"""
+    n = len(q)
+    x = np.empty(n)
+    for j in range(n):
+        x[j] = q[j]
+    if not in_bounds_nb(lo, hi, x):
+        return False
+    return evaluate(c, x, np.empty((1, n + 1, 2)), np.empty(n), np.empty(n))
+
+
+# ----------------------------------------------------------------------------- per-problem data
+
+
+@dataclass(frozen=True)
+class ValidityData:
+    """The constants of a problem's validity, packed for the compiled kernels.
+
+    Attributes:
+        consts: (k (n,) N·m, tau_max (n,) N·m, lengths (n,) m, circles (m, 3), boxes (m, 4),
+            floors (m,), link_radius m), the tuple :func:`stock_margins` reads.
+        kabs: |k_j|, N·m; lengths: L_j, m; lo, hi: joint bounds, rad.
+        others: obstacles of other kinds (checked by their own ``segment_distance``).
+        compiled: the certified check runs compiled (False when ``others`` is not empty).
+        evaluate: the per-configuration function the check calls.
+        tol_m, tol_nm: the certification tolerances, m and N·m.
+    """
+
+    consts: tuple
+    kabs: np.ndarray
+    lengths: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    others: tuple
+    compiled: bool
+    evaluate: Callable
+    tol_m: float = TOL_M
+    tol_nm: float = TOL_NM
+
+    @classmethod
+    def of(cls, problem: Any) -> ValidityData:
+        arm = problem.arm
+        k = np.ascontiguousarray(arm.gravity_coefficients(), dtype=float)
+        lengths = np.ascontiguousarray(arm.lengths, dtype=float)
+        circles, boxes, floors, others = pack_obstacles(problem.obstacles)
+        consts = (k, np.ascontiguousarray(problem.tau_max, dtype=float), lengths, circles, boxes, floors,
+                  float(problem.link_radius_m))
+        evaluate: Callable = stock_margins
+        if others:
+            evaluate = _python_margins(problem)
+        return cls(consts, np.abs(k), lengths, np.ascontiguousarray(problem.q_min, dtype=float),
+                   np.ascontiguousarray(problem.q_max, dtype=float), others, not others, evaluate)
+
+    def clearances(self, Q: np.ndarray, depth: bool) -> np.ndarray:
+        """Link clearances (m, n), m, of Q (m, n), stock obstacles only (inf without any)."""
+        out = np.empty(Q.shape)
+        return clearance_rows(self.consts, np.ascontiguousarray(Q, dtype=float), bool(depth), out)
+
+    def motions(self, QA: np.ndarray, QB: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Verdicts (m,) int8 and witness parameters (m,) of the motions QA -> QB ((m, n) each)."""
+        QA = np.ascontiguousarray(QA, dtype=float)
+        QB = np.ascontiguousarray(QB, dtype=float)
+        verdict = np.empty(QA.shape[0], dtype=np.int8)
+        witness = np.empty(QA.shape[0])
+        rows = motion_rows if self.compiled else motion_rows_py
+        if not self.compiled:  # the uncompiled source, calling a Python evaluate
+            for r in range(QA.shape[0]):
+                w = np.empty(1)
+                verdict[r] = certify_motion_py(self.evaluate, self.consts, self.kabs, self.lengths, self.lo,
+                                               self.hi, QA[r], QB[r], self.tol_m, self.tol_nm, w)
+                witness[r] = w[0]
+            return verdict, witness
+        rows(self.evaluate, self.consts, self.kabs, self.lengths, self.lo, self.hi, QA, QB, self.tol_m,
+             self.tol_nm, verdict, witness)
+        return verdict, witness
+
+
+def _python_margins(problem: Any) -> Callable:
+    """``evaluate`` for problems with obstacles of other kinds: the problem's batched functions."""
+    tau_max = np.asarray(problem.tau_max, dtype=float)
+
+    def evaluate(c: Any, q: np.ndarray, pos: np.ndarray, tm: np.ndarray, cm: np.ndarray) -> bool:
+        tm[:] = tau_max - np.abs(problem.arm.static_torques(q))
+        cm[:] = problem.link_clearances(q, depth=False) if problem.obstacles else np.inf
+        return bool(np.all(tm >= 0.0) and np.all(cm > 0.0))
+
+    return evaluate
+
+
+def entry_point(dispatcher: Any, *args: Any) -> Callable:
+    """The compiled function for the types of ``args``, called without numba's per-call type dispatch.
+
+    Calling the dispatcher costs about twice as much per call as its compiled entry point, and
+    OMPL calls the callbacks hundreds of times per iteration.
+    """
+    try:
+        return dispatcher.compile(tuple(numba.typeof(a) for a in args))
+    except Exception:  # pragma: no cover - fall back on the dispatcher
+        return dispatcher
+
+
+# ----------------------------------------------------------------------------- the old sampled check
+
+
+def sampled_motion_valid_reference(problem: Any, qa: np.ndarray, qb: np.ndarray,
+                                   resolution_rad: float = math.radians(1.0)) -> np.ndarray:
+    """REFERENCE ONLY, NOT A VALIDITY CHECK: the sampled motion check liftbench used before the
+    certified one (both ends and points at most ``resolution_rad`` apart, inf-norm, each tested with
+    ``problem.is_valid``; a batch is sampled as finely as its longest motion). Sampling can miss a
+    corner cut between two samples; ``liftbench perf`` times it as the reference of the certified
+    check. (..., n) -> (...).
+    """
+    qa, qb = np.broadcast_arrays(np.asarray(qa, dtype=float), np.asarray(qb, dtype=float))
+    if qa.size == 0:
+        return np.ones(qa.shape[:-1], dtype=bool)
+    steps = max(int(np.ceil(np.max(np.abs(qb - qa)) / resolution_rad)), 1)
+    ok = problem.is_valid(qa) & problem.is_valid(qb)
+    for s in range(1, steps):
+        ok &= problem.is_valid(qa + s / steps * (qb - qa))
+    return ok
+
+
+def warmup() -> None:
+    """Compile the kernels on a tiny input (numba's on-disk cache makes this fast after the first time)."""
+    n = 2
+    consts = (np.ones(n), np.full(n, 100.0), np.ones(n), np.array([[5.0, 5.0, 0.1]]),
+              np.array([[4.0, 4.0, 4.5, 4.5]]), np.array([-5.0]), 0.0)
+    consts_free = (np.ones(n), np.full(n, 100.0), np.ones(n), np.zeros((0, 3)), np.zeros((0, 4)),
+                   np.zeros(0), 0.0)
+    for c in (consts, consts_free):
+        Q = np.zeros((2, n))
+        clearance_rows(c, Q, True, np.empty((2, n)))
+        motion_rows(stock_margins, c, np.ones(n), np.ones(n), -np.ones(n), np.ones(n), Q, Q + 0.1, TOL_M, TOL_NM,
+                    np.empty(2, np.int8), np.empty(2))
