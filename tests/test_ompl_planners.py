@@ -15,7 +15,8 @@ pytest.importorskip("ompl")
 from benchmarks.scenarios import load_scenario
 from planners import Budget, PlannerOptionError, PlanStatus, available_planners, get_planner, planner_info
 from planners.problem.obstacles import Box, Circle, Floor
-from planners.sampling.ompl_planners import OMPL_PLANNERS, _ProblemKernels, rrt_iteration_rates
+from planners.sampling.ompl_measure import rrt_iteration_rates
+from planners.sampling.ompl_planners import OMPL_PLANNERS, _ProblemKernels
 
 # Runs stop on an iteration count, so that results do not depend on the machine's speed;
 # the time limits are generous ceilings.

@@ -6,14 +6,14 @@ the same validity checking, in two planner settings: OMPL's defaults (k-nearest 
 and ``k_nearest=False`` (rewiring within the r-disc, fewer neighbours hence fewer cost
 calls). Three measurements:
 
-* ``equal-time`` -- :func:`planners.sampling.ompl_planners.rrt_iteration_rates`: iterations per second
+* ``equal-time`` -- :func:`planners.sampling.ompl_measure.rrt_iteration_rates`: iterations per second
   over the same wall time (``RATE_SECONDS``) for ``length``, ``python_length`` (path length
   by a Python callback: the dispatch alone) and ``static``. The C++ objective grows a larger
   tree in that time, and an RRT* iteration costs more in a larger tree, so this ratio
   flatters the Python objective;
 * ``equal-iterations`` -- the planner run to the same iteration count (``ITERATIONS``) with
   each objective: the ratio of OMPL solve times at equal tree size (the stricter figure);
-* ``motion-cost-call`` -- :func:`planners.sampling.ompl_planners.motion_cost_call_times`: microseconds
+* ``motion-cost-call`` -- :func:`planners.sampling.ompl_measure.motion_cost_call_times`: microseconds
   per ``motionCost`` call made from C++ for each way of computing it.
 
 ``ratio_vs_length`` is (our iterations per second) / (path-length iterations per second),
@@ -53,7 +53,7 @@ def _equal_iterations(problem: Any, iterations: int, seed: int, **options: Any) 
 def perf_rrt(quick: bool = False, seed: int = 0) -> list[dict]:
     """Rows of the rrt section (see the module docstring)."""
     from benchmarks.scenarios import load_scenario
-    from planners.sampling.ompl_planners import motion_cost_call_times, rrt_iteration_rates
+    from planners.sampling.ompl_measure import motion_cost_call_times, rrt_iteration_rates
 
     problem = load_scenario(SCENARIO)
     seconds = QUICK_RATE_SECONDS if quick else RATE_SECONDS

@@ -440,3 +440,28 @@ def warmup() -> None:
         clearance_rows(c, Q, True, np.empty((2, n)))
         motion_rows(stock_margins, c, np.ones(n), np.ones(n), -np.ones(n), np.ones(n), Q, Q + 0.1, TOL_M, TOL_NM,
                     np.empty(2, np.int8), np.empty(2))
+
+
+@njit(cache=True)
+def sampled_motion_tuple_reference(evaluate, c, lo, hi, resolution, q):  # pragma: no cover - compiled
+    """REFERENCE ONLY, NOT A VALIDITY CHECK: :func:`sampled_motion_valid_reference` for one motion given
+    as OMPL's callbacks give it (a tuple of 2n floats), compiled, so that ``liftbench perf`` can time
+    RRT* with the old sampled check against the certified one on equal terms."""
+    n = len(q) // 2
+    dmax = 0.0
+    for j in range(n):
+        dmax = max(dmax, abs(q[n + j] - q[j]))
+    steps = max(math.ceil(dmax / resolution), 1)
+    x = np.empty(n)
+    pos = np.empty((1, n + 1, 2))
+    tm = np.empty(n)
+    cm = np.empty(n)
+    for s in range(steps + 1):
+        t = s / steps
+        for j in range(n):
+            x[j] = q[n + j] if s == steps else q[j] + t * (q[n + j] - q[j])
+        if not in_bounds_nb(lo, hi, x):
+            return False
+        if not evaluate(c, x, pos, tm, cm):
+            return False
+    return True
