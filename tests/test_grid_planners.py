@@ -38,8 +38,8 @@ class FieldProblem(Problem):
 
     c(q) = 1 + sum_k a_k (1 + cos(w_k . q + p_k)) > 0, so |c''| <= sum_k a_k |w_k|^2 along any
     unit-speed line. A configuration is invalid when its nearest node of the lattice at
-    ``grid_rad`` is blocked. With motion_resolution_rad = 1.5 grid_rad, motion_valid checks only
-    the two ends of a lattice edge.
+    ``grid_rad`` is blocked. Its motions are valid when both ends are and the stock certified check
+    (bounds; torque limits of 1e6 N·m never bind) accepts them: the blocked cells act on nodes only.
     """
 
     field_a: np.ndarray | None = None
@@ -54,6 +54,9 @@ class FieldProblem(Problem):
         k = np.rint((q - self.q_min) / self.grid_rad).astype(np.int64)
         k = np.clip(k, 0, np.array(self.blocked.shape) - 1)
         return ok & ~self.blocked[tuple(np.moveaxis(k, -1, 0))]
+
+    def motion_valid(self, qa, qb):
+        return self.is_valid(qa) & self.is_valid(qb) & super().motion_valid(qa, qb)
 
     def static_cost_rate(self, q):
         q = np.asarray(q, dtype=float)
@@ -107,18 +110,29 @@ def explicit_reference(problem: Problem, delta: float, connectivity: str = "full
     ok = np.asarray(problem.motion_valid(Q[a], Q[b]))
     a, b = a[ok], b[ok]
     w = 0.5 * (rate[a] + rate[b]) * np.linalg.norm(Q[a] - Q[b], axis=1)
-    A = csr_matrix((w, (a, b)), shape=(N, N))
-    ends, conn = [], 0.0
-    for q in (problem.start, problem.goal):
-        d = np.where(valid, np.linalg.norm(Q - q, axis=1), np.inf)
-        i = int(np.argmin(d))
-        if not np.isfinite(d[i]) or not problem.motion_valid(q, Q[i]):
-            return float("nan")
-        c2 = problem.static_cost_rate(np.stack([q, Q[i]]))
-        conn += 0.5 * (c2[0] + c2[1]) * d[i]
-        ends.append(i)
-    dist = sp_dijkstra(A, directed=True, indices=ends[0])
-    return float(dist[ends[1]] + conn)
+    # a virtual source S = N and goal G = N + 1, joined to every valid node of the 3^n block around
+    # the node nearest to the start / goal whose straight segment is valid (else to the nearest
+    # valid node, if that segment is valid), at the trapezoid cost
+    rows, cols, ws = [a], [b], [w]
+    for which, q in ((N, problem.start), (N + 1, problem.goal)):
+        kr = np.clip(np.rint((q - problem.q_min) / delta), 0, np.array(shape) - 1)
+        near = np.flatnonzero(np.all(np.abs(coords - kr) <= 1, axis=1) & valid)
+        near = near[np.asarray(problem.motion_valid(q, Q[near]), dtype=bool)] if near.size else near
+        if near.size == 0:
+            d = np.where(valid, np.linalg.norm(Q - q, axis=1), np.inf)
+            i = int(np.argmin(d))
+            if not np.isfinite(d[i]) or not problem.motion_valid(q, Q[i]):
+                return float("nan")
+            near = np.array([i])
+        c2 = problem.static_cost_rate(Q[near])
+        cq = problem.static_cost_rate(q)
+        cost = 0.5 * (cq + c2) * np.linalg.norm(Q[near] - q, axis=1)
+        rows.append(np.full(near.size, which) if which == N else near)
+        cols.append(near if which == N else np.full(near.size, which))
+        ws.append(cost)
+    A = csr_matrix((np.concatenate(ws), (np.concatenate(rows), np.concatenate(cols))), shape=(N + 2, N + 2))
+    dist = sp_dijkstra(A, directed=True, indices=N)
+    return float(dist[N + 1])
 
 
 def ruler_tolerance(waypoints: np.ndarray, c2: float) -> float:
@@ -331,28 +345,66 @@ def test_unreachable_goal_fails_with_a_reason(planner):
     assert plan.waypoints is None and not plan.solved
 
 
-@pytest.mark.parametrize("planner", PLANNERS)
-def test_invalid_connector_fails(planner):
-    """The start is valid but the straight segment to its nearest valid node is not."""
-    base = field_problem(4, 2, blocked=0.0)
-    delta = 0.1
-    node = base.q_min + np.array([3, 3]) * delta
-    start = node + np.array([0.04, 0.04]) * np.array([1, -1])
-    blocked = base.blocked.copy()
+def _point_segment_distance(p, a, b):
+    """Distance from point p to the segments a-b ((..., n) each), for the test doubles' notches."""
+    a, b = np.broadcast_arrays(np.asarray(a, float), np.asarray(b, float))
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0, 1)
+    return np.linalg.norm(a + t[..., None] * ab - p, axis=-1)
+
+
+def _notched(base, start, invalid_region):
+    """A FieldProblem whose configurations in ``invalid_region(q)`` are invalid, also along motions
+    (a motion is invalid when it meets the region: ``invalid_region`` takes the segment too)."""
 
     @dataclass
     class Notch(FieldProblem):
         def is_valid(self, q):
             q = np.asarray(q, dtype=float)
-            mid = 0.5 * (start + node)
-            return super().is_valid(q) & (np.linalg.norm(q - mid, axis=-1) > 0.01)
+            return super().is_valid(q) & ~invalid_region(q, q)
+
+        def motion_valid(self, qa, qb):
+            return super().motion_valid(qa, qb) & ~invalid_region(qa, qb)
 
     fields = {f: getattr(base, f) for f in base.__dataclass_fields__}
-    problem = Notch(**{**fields, "start": start, "blocked": blocked, "motion_resolution_rad": 0.005})
+    return Notch(**{**fields, "start": start})
+
+
+@pytest.mark.parametrize("planner", PLANNERS)
+def test_blocked_nearest_connector_uses_another_neighbour(planner):
+    """The segment from the start to its nearest node is blocked: another neighbour joins it."""
+    base = field_problem(4, 2, blocked=0.0)
+    delta = 0.1
+    node = base.q_min + np.array([3, 3]) * delta
+    start = node + np.array([0.04, -0.04])
+    mid = 0.5 * (start + node)
+    problem = _notched(base, start, lambda qa, qb: _point_segment_distance(mid, qa, qb) < 0.01)
     assert problem.is_valid(start) and not problem.motion_valid(start, node)
     plan = get_planner(planner, resolution_deg=float(np.rad2deg(delta))).plan(problem)
+    assert plan.status is PlanStatus.EXACT, plan.message
+    assert not np.allclose(plan.waypoints[1], node)  # it left through another node
+    assert problem.path_valid(plan.waypoints)
+    assert plan.cost == pytest.approx(explicit_reference(problem, delta), rel=1e-9)
+
+
+@pytest.mark.parametrize("planner", PLANNERS)
+def test_invalid_connector_fails(planner):
+    """The start is valid but a ring around it blocks every straight segment out of it."""
+    base = field_problem(4, 2, blocked=0.0)
+    delta = 0.1
+    start = base.q_min + np.array([3, 3]) * delta + np.array([0.04, -0.04])
+
+    def ring(qa, qb):
+        d_near = _point_segment_distance(start, qa, qb)
+        d_far = np.maximum(np.linalg.norm(qa - start, axis=-1), np.linalg.norm(qb - start, axis=-1))
+        return (d_near < 0.03) & (d_far > 0.01)
+
+    problem = _notched(base, start, ring)
+    assert problem.is_valid(start)
+    plan = get_planner(planner, resolution_deg=float(np.rad2deg(delta))).plan(problem)
     assert plan.status is PlanStatus.FAILED
-    assert "start" in plan.message and "not a valid motion" in plan.message
+    assert "start" in plan.message and "certified valid motion" in plan.message
+    assert np.isnan(explicit_reference(problem, delta))
 
 
 @pytest.mark.parametrize("planner", PLANNERS)

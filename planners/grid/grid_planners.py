@@ -3,9 +3,11 @@
 All three search the joint lattice of :mod:`planners.grid.lattice` with the one compiled
 kernel of :mod:`planners.grid.search_kernel`, minimising the static objective
 sum over edges of 0.5 (c(a) + c(b)) ||q_a - q_b||. The exact start and goal are not
-snapped: each is joined to its nearest valid lattice node by a straight segment whose
-validity is checked with ``problem.motion_valid`` and whose cost, the same trapezoid
-0.5 (c(q) + c(node)) ||q - node||, is part of the reported cost. So ``plan.cost`` is
+snapped: each is joined to every valid node of the 3^n neighbourhood of its nearest node whose
+straight segment ``problem.motion_valid`` certifies (:func:`_connect`), the search starts from
+all start connectors and ends at the best goal connector (a virtual source and goal, see
+:func:`planners.grid.search_kernel.search`), and the connectors' cost, the same trapezoid
+0.5 (c(q) + c(node)) ||q - node|| as every lattice edge, is part of the reported cost. So ``plan.cost`` is
 exactly the trapezoid sum over the returned polyline (one piece per segment), and
 ``problem.path_static_cost(plan.waypoints)`` (the same rule with pieces of at most
 ``cost_step_rad``) differs from it only by the trapezoid rule's error, at most
@@ -132,47 +134,86 @@ class _Failure(Exception):
 
 @dataclass
 class _Ends:
-    """The exact start and goal joined to lattice nodes."""
+    """The exact start and goal joined to lattice nodes: every valid node of the 3^n neighbourhood of
+    the nearest node (or, when none joins, the nearest valid node) by a certified segment.
 
-    s0: int
-    g0: int
-    start_cost: float
-    goal_cost: float
+    Attributes:
+        starts, goals: (k,) node indices joined to the start / goal.
+        start_costs, goal_costs: (k,) connector costs, the trapezoid 0.5 (c(q) + c(node)) ||q - node||.
+        s0, g0: the nearest of them (for corridors and heuristics that want one node).
+    """
+
+    starts: np.ndarray
+    start_costs: np.ndarray
+    goals: np.ndarray
+    goal_costs: np.ndarray
+
+    @property
+    def s0(self) -> int:
+        return int(self.starts[0])
+
+    @property
+    def g0(self) -> int:
+        return int(self.goals[0])
+
+    def goal_cost_of(self, node: int) -> float:
+        return float(self.goal_costs[np.flatnonzero(self.goals == node)[0]])
 
 
-def _trapezoid(problem: Problem, qa: np.ndarray, qb: np.ndarray) -> float:
-    c = problem.static_cost_rate(np.stack([qa, qb]))
-    return float(0.5 * (c[0] + c[1]) * np.linalg.norm(qb - qa))
+def _trapezoid(problem: Problem, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+    """One-piece trapezoid cost of segments qa -> qb, the lattice's edge rule; (..., n) -> (...)."""
+    qa, qb = np.broadcast_arrays(np.asarray(qa, dtype=float), np.asarray(qb, dtype=float))
+    ca, cb = problem.static_cost_rate(qa), problem.static_cost_rate(qb)
+    return 0.5 * (ca + cb) * np.linalg.norm(qb - qa, axis=-1)
+
+
+def neighbourhood_nodes(lat: Lattice, q: np.ndarray) -> np.ndarray:
+    """Lattice nodes of the 3^n block around the node nearest to q (clipped to the lattice), sorted by
+    distance to q (ties by index); (k,) int64. It holds the 2^n corners of the cell containing q."""
+    m = np.asarray(lat.shape)
+    kr = np.clip(np.rint((q - lat.q_lo) / lat.resolution_rad), 0, m - 1).astype(np.int64)
+    lo, hi = np.maximum(kr - 1, 0), np.minimum(kr + 1, m - 1)
+    grids = np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij")
+    idx = np.sort(lat.index(np.stack([gr.ravel() for gr in grids], axis=-1)))
+    d = np.linalg.norm(lat.config(idx) - q, axis=1)
+    return idx[np.argsort(d, kind="stable")]
 
 
 def _connect(problem: Problem, lat: Lattice, deadline: float | None) -> _Ends:
-    """Nearest valid lattice nodes of start and goal, with checked straight connectors."""
+    """Join the exact start and goal to lattice nodes by certified straight segments.
+
+    Every valid node of the 3^n neighbourhood whose segment to the end is certified valid
+    becomes a connector (the search starts from all of them, each with its connector's cost,
+    and ends at whichever goal connector gives the cheapest total), so a blocked nearest node
+    does not fail the search when another connects. When none of them joins, the nearest valid
+    node anywhere is tried.
+    """
     out = []
     for which in ("start", "goal"):
         q = getattr(problem, which)
-        node = lat.nearest_valid(q, deadline=deadline)
-        if node < 0:
-            raise _Failure(PlanStatus.FAILED, f"no valid lattice node at {_res_deg(lat):g} deg to join the {which} to")
-        qn = lat.config(node)
-        if not bool(problem.motion_valid(q, qn)):
-            raise _Failure(
-                PlanStatus.FAILED,
-                f"the straight segment from the {which} to its nearest valid lattice node "
-                f"{np.round(np.rad2deg(qn), 3).tolist()} deg is not a valid motion"
-                + _segment_reason(problem, q, qn),
-            )
-        out.append((node, _trapezoid(problem, q, qn)))
-    return _Ends(out[0][0], out[1][0], out[0][1], out[1][1])
-
-
-def _segment_reason(problem: Problem, qa: np.ndarray, qb: np.ndarray) -> str:
-    steps = max(int(np.ceil(np.max(np.abs(qb - qa)) / problem.motion_resolution_rad)), 1)
-    for k in range(steps + 1):
-        q = qa + k / steps * (qb - qa)
-        r = problem.invalid_reason(q)
-        if r:
-            return f" ({r} at {np.round(np.rad2deg(q), 3).tolist()} deg)"
-    return ""
+        cand = neighbourhood_nodes(lat, q)
+        lat.evaluate(cand, deadline=deadline)
+        cand = cand[lat.valid[cand] == 1]
+        if cand.size:
+            ok = np.asarray(problem.motion_valid(q, lat.config(cand)), dtype=bool)
+            cand = cand[ok]
+        if cand.size == 0:
+            node = lat.nearest_valid(q, deadline=deadline)
+            if node < 0:
+                raise _Failure(PlanStatus.FAILED,
+                               f"no valid lattice node at {_res_deg(lat):g} deg to join the {which} to")
+            qn = lat.config(node)
+            if not bool(problem.motion_valid(q, qn)):
+                why = problem.motion_invalid_reason(q, qn)
+                raise _Failure(
+                    PlanStatus.FAILED,
+                    f"no straight segment from the {which} to a valid lattice node of its neighbourhood, "
+                    f"nor to its nearest valid lattice node {np.round(np.rad2deg(qn), 3).tolist()} deg, is a "
+                    f"certified valid motion" + (f" ({why})" if why else ""),
+                )
+            cand = np.array([node], dtype=np.int64)
+        out.append((cand, np.asarray(_trapezoid(problem, q, lat.config(cand)), dtype=float).reshape(-1)))
+    return _Ends(out[0][0], out[0][1], out[1][0], out[1][1])
 
 
 def _res_deg(lat: Lattice) -> float:
@@ -228,7 +269,7 @@ def _plan_from_search(problem: Problem, lat: Lattice, ends: _Ends, res: SearchRe
     if status is not PlanStatus.EXACT:
         return Plan(status=status, message=msg, stats=stats)
     return Plan(status=PlanStatus.EXACT, waypoints=_waypoints(problem, lat, res.path),
-                cost=res.cost + ends.goal_cost, stats=stats)
+                cost=res.cost + ends.goal_cost_of(res.goal_node), stats=stats)
 
 
 class _LatticePlanner(Planner):
@@ -256,8 +297,8 @@ class _LatticePlanner(Planner):
 
 
 def _run_search(lat: Lattice, ends: _Ends, budget: Budget, deadline: float, **kw: Any) -> SearchResult:
-    return search(lat.graph(), ends.s0, ends.g0, start_cost=ends.start_cost, deadline=deadline,
-                  max_expansions=budget.max_iterations, **kw)
+    return search(lat.graph(), ends.starts, ends.goals, start_cost=ends.start_costs, goal_cost=ends.goal_costs,
+                  deadline=deadline, max_expansions=budget.max_iterations, **kw)
 
 
 # ----------------------------------------------------------------------------- dijkstra
@@ -346,13 +387,16 @@ def block_abstraction(lat: Lattice, block: tuple[int, ...]) -> tuple[StrideGraph
     return graph, ashape
 
 
-def relaxation_heuristic(lat: Lattice, goal: int, blocks: list[tuple[int, ...]],
-                         deadline: float | None = None) -> tuple[np.ndarray, dict]:
+def relaxation_heuristic(lat: Lattice, goal: int | np.ndarray, blocks: list[tuple[int, ...]],
+                         deadline: float | None = None, goal_cost: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """An admissible and consistent A* heuristic: max over block abstractions of their exact cost-to-go.
 
     For each block shape, :func:`block_abstraction` gives a relaxed lattice; one
     exhaustive Dijkstra from the goal's block by the same kernel gives d(A), and
-    h(v) = max over the abstractions of d(block of v).
+    h(v) = max over the abstractions of d(block of v). With several goal nodes (``goal`` an
+    array, ``goal_cost`` their connectors' costs to the virtual goal) the Dijkstra starts from
+    all their blocks at once, each with its connector's cost, so h bounds the cost to the
+    virtual goal (the same argument, with the virtual goal's h = 0).
 
     Proof of admissibility. Take a fine edge v -> u. Either both ends fall in one block,
     or the abstraction has an edge between their blocks costing at most cost(v, u)
@@ -369,14 +413,19 @@ def relaxation_heuristic(lat: Lattice, goal: int, blocks: list[tuple[int, ...]],
         h: (N,) float64; info: seconds and expansions spent.
     """
     t0 = time.perf_counter()
-    goal_c = lat.coords(goal)
+    goals = np.atleast_1d(np.asarray(goal, dtype=np.int64))
+    gcost = np.zeros(goals.size) if goal_cost is None else np.broadcast_to(np.asarray(goal_cost, float), goals.shape)
+    goal_c = lat.coords(goals)
     h = None
     expanded = 0
     for block in blocks:
         graph, ashape = block_abstraction(lat, block)
         blk = np.minimum(np.asarray(block, dtype=np.int64), np.asarray(lat.shape))
-        agoal = int(np.ravel_multi_index(tuple(goal_c // blk), ashape))
-        res = search(graph, agoal, -1, deadline=deadline)
+        agoal = np.ravel_multi_index(tuple((goal_c // blk).T), ashape).astype(np.int64)
+        if goals.size == 1 and goal_cost is None:
+            res = search(graph, int(agoal[0]), -1, deadline=deadline)
+        else:
+            res = search(graph, agoal, -1, start_cost=gcost, deadline=deadline)
         if res.status == "timeout":
             raise LatticeTimeout
         expanded += res.expanded
@@ -421,7 +470,8 @@ class AStarPlanner(_LatticePlanner):
         info: dict[str, Any] = {"heuristic": o.heuristic, "weight": float(o.weight)}
         h = None
         if o.heuristic == "projection":
-            h, hinfo = relaxation_heuristic(lat, ends.g0, projection_blocks(lat.shape), deadline)
+            h, hinfo = relaxation_heuristic(lat, ends.goals, projection_blocks(lat.shape), deadline,
+                                            goal_cost=ends.goal_costs)
             info.update(hinfo)
             info["h_start"] = float(h[ends.s0])
         reopen = o.weight == 1 if o.reopen is None else bool(o.reopen)
@@ -482,14 +532,15 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
         totals = {"expanded": 0, "generated": 0, "reopened": 0}
         search_time = 0.0
 
-        def add(kind: str, res: SearchResult, goal_cost: float, **extra: Any) -> None:
+        def add(kind: str, res: SearchResult, e: _Ends, **extra: Any) -> None:
             # the stage's cost includes both connectors, like plan.cost
             nonlocal search_time
             for k in totals:
                 totals[k] += getattr(res, k)
             search_time += res.search_time_s
             stages.append({"stage": kind, "status": res.status, "expanded": res.expanded,
-                           "cost": res.cost + goal_cost, **extra})
+                           "cost": res.cost + e.goal_cost_of(res.goal_node) if res.found else float("inf"),
+                           **extra})
 
         # 1. coarse lattice, exact
         coarse_path = None
@@ -502,7 +553,7 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
             stages.append({"stage": "coarse", "status": "failed", "expanded": 0, "message": f.message})
         if cends is not None:
             cres = _run_search(coarse, cends, budget, deadline)
-            add("coarse", cres, cends.goal_cost, nodes=coarse.n_nodes)
+            add("coarse", cres, cends, nodes=coarse.n_nodes)
             if cres.status in ("timeout", "limit"):
                 return Plan(status=_status_of(cres, "coarse search")[0],
                             message=_status_of(cres, "coarse search")[1],
@@ -532,14 +583,14 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
                 fine.evaluate(region, deadline=deadline)
                 res = _run_search(fine, ends, budget, deadline, allowed=None if w >= whole else allowed)
                 if res.status in ("timeout", "limit"):
-                    add("corridor", res, ends.goal_cost, width=w, nodes=int(region.size))
+                    add("corridor", res, ends, width=w, nodes=int(region.size))
                     break
                 touched = False
                 if res.found and w < whole:
                     pc = fine.coords(res.path)
                     dist = np.abs(pc[:, None, :] - cells[None, :, :]).max(axis=2).min(axis=1)
                     touched = bool(np.any(dist >= w))
-                add("corridor", res, ends.goal_cost, width=w, nodes=int(region.size), touched_wall=touched)
+                add("corridor", res, ends, width=w, nodes=int(region.size), touched_wall=touched)
                 if w >= whole or (res.found and not touched):
                     break
                 if widenings >= o.max_widenings:
@@ -551,7 +602,7 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
             fine.evaluate(None, deadline=deadline)
             w = whole
             res = _run_search(fine, ends, budget, deadline)
-            add("whole", res, ends.goal_cost, width=w, nodes=N)
+            add("whole", res, ends, width=w, nodes=N)
             touched = False
         fine.release_build_arrays()
         build_time += fine.stats.get("build_time_s", 0.0)

@@ -103,6 +103,7 @@ class SearchResult:
         g: (N,) cost-to-come (inf where never reached); state: (N,) 0 new, 1 open, 2 closed;
         parent: (N,) int32 (-1 none).
         trace: for tiny graphs, one dict per expansion (see :func:`search`).
+        goal_node: the goal node reached (with several goal nodes, the one chosen), -1 unless found.
     """
 
     status: str
@@ -118,6 +119,7 @@ class SearchResult:
     parent: np.ndarray
     trace: list[dict[str, Any]] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    goal_node: int = -1
 
     @property
     def found(self) -> bool:
@@ -193,9 +195,39 @@ def _push_start(start, start_cost, h, weight, nd, parent, state, hk, hv, pos, cn
 
 
 @njit(cache=True)
+def _push_sources(starts, costs, h, weight, nd, parent, state, hk, hv, pos, cnt, rank):
+    """Put several start nodes on OPEN with their own initial costs (a virtual source joined to each)."""
+    for i in range(starts.shape[0]):
+        v = starts[i]
+        c = costs[i]
+        if h is not None:
+            if nd[v, 2] == np.inf:
+                continue
+        if not (c < nd[v, 0]):
+            continue
+        nd[v, 0] = c
+        k = c
+        if h is not None:
+            k = c + weight * nd[v, 2]
+        parent[v] = -1
+        if state[v] == OPEN:
+            _sift_up(hk, hv, pos, rank, pos[v], k, v)
+        else:
+            state[v] = OPEN
+            hs = cnt[_HS]
+            cnt[_HS] = hs + 1
+            _sift_up(hk, hv, pos, rank, hs, k, v)
+
+
+@njit(cache=True)
 def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
-         parent, state, hk, hv, pos, cnt, goal, max_exp, trace, reopen):
+         parent, state, hk, hv, pos, cnt, goal, max_exp, trace, reopen, goal_cost=None, best=None):
     """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done.
+
+    ``goal_cost`` (N,) (inf for non-goal nodes) and ``best`` [cost, node] (2,) give a virtual goal
+    joined to every goal node v by an edge of cost goal_cost[v]: selecting a goal node offers
+    g + goal_cost as the virtual goal's cost, and the search ends ("goal selected") once that
+    offer is no more than the smallest key on OPEN, as if the virtual goal had been selected.
 
     ``nd[v] = (g[v], rate[v])``, or ``(g[v], rate[v], h[v])`` with a heuristic (``h`` is then
     the caller's array, used as a flag), side by side, so a relaxation touches one cache
@@ -217,6 +249,10 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
         if done >= max_exp:
             code = _CHUNK_DONE
             break
+        if goal_cost is not None:
+            if best[0] <= hk[0]:
+                code = _FOUND
+                break
         v = hv[0]
         hs -= 1
         if hs > 0:
@@ -242,6 +278,10 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
                     _snapshot(trace, t, state, nd, parent)
             code = _FOUND
             break
+        if goal_cost is not None:
+            if nd[v, 0] + goal_cost[v] < best[0]:
+                best[0] = nd[v, 0] + goal_cost[v]
+                best[1] = v
         gv = nd[v, 0]
         rv = nd[v, 1]
         for byte in range(nbytes):
@@ -288,6 +328,9 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
         if trace is not None:
             if t >= 0:
                 _snapshot(trace, t, state, nd, parent)
+    if code == _EXHAUSTED and goal_cost is not None:
+        if best[0] < np.inf:
+            code = _FOUND
     cnt[_HS] = hs
     cnt[_EXP] = expanded
     cnt[_GEN] = generated
@@ -338,14 +381,22 @@ def search(
     trace: bool = False,
     chunk: int = DEFAULT_CHUNK,
     reopen: bool = True,
+    goal_cost: np.ndarray | None = None,
 ) -> SearchResult:
     """Best-first search from ``start`` to ``goal`` on a stride graph.
 
     Args:
         graph: the graph (see :class:`StrideGraph`).
         start, goal: node indices; ``goal < 0`` searches until OPEN is empty (all
-            cost-to-come values, e.g. for a heuristic table).
-        start_cost: g of the start node (the cost of a connector leading to it).
+            cost-to-come values, e.g. for a heuristic table). ``start`` may also be a sequence
+            of nodes (a virtual source joined to each; see ``start_cost``), and with
+            ``goal_cost`` ``goal`` is a sequence of goal nodes.
+        start_cost: g of the start node (the cost of a connector leading to it); with several
+            start nodes, one cost each.
+        goal_cost: with several goal nodes, the cost of the connector from each to a virtual
+            goal; the search then minimises g(v) + goal_cost(v) over the goal nodes v (exactly:
+            it stops once that sum is no more than every key on OPEN), and
+            ``SearchResult.goal_node`` tells which one it reached. ``cost`` stays g of that node.
         heuristic: (N,) float64 h >= 0 (inf: cannot reach the goal, never opened), or None (Dijkstra).
         weight: key = g + weight * h (weighted A* when > 1).
         allowed: (N,) uint8/bool mask of nodes the search may enter (a corridor), or None.
@@ -365,8 +416,26 @@ def search(
     """
     t0 = time.perf_counter()
     N = graph.n_nodes
-    if not (0 <= start < N) or goal >= N:
-        raise ValueError(f"start {start} / goal {goal} outside the graph of {N} nodes")
+    multi_start = np.ndim(start) > 0
+    starts = np.atleast_1d(np.asarray(start, dtype=np.int64))
+    start_costs = np.ascontiguousarray(np.broadcast_to(np.asarray(start_cost, dtype=np.float64), starts.shape))
+    virtual_goal = goal_cost is not None
+    gc = best = None
+    if virtual_goal:
+        goals = np.atleast_1d(np.asarray(goal, dtype=np.int64))
+        costs = np.broadcast_to(np.asarray(goal_cost, dtype=np.float64), goals.shape)
+        if goals.size == 0 or np.any(goals < 0) or np.any(goals >= N):
+            raise ValueError(f"goal nodes {goals.tolist()} outside the graph of {N} nodes")
+        gc = np.full(N, np.inf)
+        np.minimum.at(gc, goals, costs)
+        best = np.array([np.inf, -1.0])
+        if trace:
+            raise ValueError("trace is not available with several goal nodes")
+        goal = -1
+    elif goal >= N:
+        raise ValueError(f"goal {goal} outside the graph of {N} nodes")
+    if starts.size == 0 or np.any(starts < 0) or np.any(starts >= N):
+        raise ValueError(f"start {start} outside the graph of {N} nodes")
     nd = np.empty((N, 2 if heuristic is None else 3))
     nd[:, 0] = np.inf
     nd[:, 1] = graph.rate
@@ -410,11 +479,13 @@ def search(
     if not (w >= 0):
         raise ValueError(f"weight must be >= 0, got {weight}")
 
-    status = "complete" if goal < 0 else "unreachable"
-    if h is not None and h[start] == np.inf:
+    status = "complete" if goal < 0 and not virtual_goal else "unreachable"
+    if multi_start:
+        _push_sources(starts, start_costs, h, w, nd, parent, state, hk, hv, pos, cnt, rk)
+    elif h is not None and h[int(starts[0])] == np.inf:
         pass  # start provably cannot reach the goal: OPEN stays empty
     else:
-        _push_start(start, float(start_cost), h, w, nd, parent, state, hk, hv, pos, cnt)
+        _push_start(int(starts[0]), float(start_costs[0]), h, w, nd, parent, state, hk, hv, pos, cnt)
     chunk = max(int(chunk), 1)
     while True:
         step = chunk
@@ -425,7 +496,7 @@ def search(
                 break
             step = min(step, left)
         code = _run(nd, graph.edge_bits, graph.dir_offset, graph.dir_length, h, w, al, rk,
-                    parent, state, hk, hv, pos, cnt, int(goal), step, tr, bool(reopen))
+                    parent, state, hk, hv, pos, cnt, int(goal), step, tr, bool(reopen), gc, best)
         if code == _FOUND:
             status = "found"
             break
@@ -434,14 +505,17 @@ def search(
         if deadline is not None and time.perf_counter() > deadline:
             status = "timeout"
             break
-    path = _extract_path(parent, int(start), int(goal)) if status == "found" else np.empty(0, np.int64)
-    cost = float(g[goal]) if status == "found" else float("inf")
+    goal_node = int(best[1]) if virtual_goal and status == "found" else int(goal)
+    first = -1 if multi_start else int(starts[0])  # several sources: follow parents to one of them
+    path = _extract_path(parent, first, goal_node) if status == "found" else np.empty(0, np.int64)
+    cost = float(g[goal_node]) if status == "found" else float("inf")
     steps = _trace_steps(tr, cnt, h, w, rk) if tr is not None else None
     return SearchResult(
         status=status, cost=cost, path=path, expanded=int(cnt[_EXP]), generated=int(cnt[_GEN]),
         reopened=int(cnt[_REOP]), search_time_s=time.perf_counter() - t0, search_bytes=int(search_bytes),
         g=g, state=state, parent=parent, trace=steps,
         extra={"trace_overflow": bool(cnt[_TROV])} if tr is not None else {},
+        goal_node=goal_node if status == "found" else -1,
     )
 
 
@@ -519,6 +593,9 @@ def warmup() -> float:
     search(gr, 0, N - 1, allowed=allowed)
     search(gr, 0, N - 1, heuristic=h, allowed=allowed)
     search(gr, 0, -1)
+    search(gr, [0, 1], [N - 1, N - 2], start_cost=[0.0, 0.5], goal_cost=[0.0, 0.1])
+    search(gr, [0, 1], [N - 1, N - 2], start_cost=[0.0, 0.5], goal_cost=[0.0, 0.1], heuristic=h)
+    search(gr, [0, 1], -1, start_cost=[0.0, 0.5])
     g2 = tiny_grid_graph((3, 3))
     search(g2, 0, 8, trace=True, rank=np.arange(9))
     search(g2, 0, 8, trace=True)
