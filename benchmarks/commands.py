@@ -112,6 +112,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
             m = evaluate(problem, plan)
             keys = [k for k in ("static_cost", "dynamic_cost_N2m2s", "toppra_duration_s", "valid") if k in m]
             print("  evaluated: " + "   ".join(f"{k} {_fmt(m[k])}" for k in keys))
+            if m.get("invalid_reason"):
+                print(f"  invalid_path: the delivered path is not certified valid: {m['invalid_reason']}")
     if args.plot and plan.solved:
         from benchmarks.report.arm_plots import plot_plan_strobe
 

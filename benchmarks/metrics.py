@@ -25,8 +25,10 @@ if TYPE_CHECKING:
 # name -> (dtype, unit, description). dtype is a pandas dtype string; "str" columns hold
 # JSON lists (one value per joint).
 METRICS: dict[str, tuple[str, str, str]] = {
-    "valid": ("boolean", "", "delivered path (densely, every chord) inside bounds, collision-free and within "
-                             "static torque limits"),
+    "valid": ("boolean", "", "delivered path certified valid (problem.path_valid: every straight segment "
+                             "proved inside bounds, collision-free and within static torque limits)"),
+    "invalid_reason": ("str", "", "why the delivered path is not certified valid: segment, link, obstacle, depth "
+                                  "and configuration in degrees, or joint and torque excess ('' when valid)"),
     "static_cost": ("float64", "(N·m)^2·rad",
                     "static objective of the raw path (before smoothing; trajectory planners: their dense "
                     "samples), problem.path_static_cost (subdivided trapezoid)"),
@@ -88,8 +90,9 @@ def evaluate(
       or the samples ``plan.trajectory.q`` of a trajectory planner. ``valid``,
       ``joint_path_length_rad``, ``tip_path_length_m``, ``min_clearance_m``,
       ``peak_static_torque_Nm`` and ``static_torque_margin`` are measured on it, densified so
-      that no two points are more than ``min(cost_step_rad, motion_resolution_rad)`` apart
-      (``valid`` is ``problem.path_valid``, which also checks every chord).
+      that no two points are more than ``min(cost_step_rad, motion_resolution_rad)`` apart;
+      ``valid`` is ``problem.path_valid`` (the certified motion check on every segment, not
+      samples) and ``invalid_reason`` its ``problem.path_invalid_reason``.
     - the *raw path*: ``stats["raw_waypoints"]`` when the planner smoothed, else the delivered
       path. ``static_cost`` = ``problem.path_static_cost(raw path)`` (the planner's objective).
     - the *executed path*: a trajectory planner's own trajectory; otherwise the planner's
@@ -124,6 +127,7 @@ def evaluate(
     step = min(problem.cost_step_rad, problem.motion_resolution_rad)
     dense = densify(delivered, step)
     out["valid"] = bool(problem.path_valid(delivered))
+    out["invalid_reason"] = "" if out["valid"] else problem.path_invalid_reason(delivered)
     out["static_cost"] = problem.path_static_cost(raw) if len(raw) > 1 else 0.0
     out["joint_path_length_rad"] = float(np.sum(np.linalg.norm(np.diff(delivered, axis=0), axis=1)))
     tip = problem.arm.tip(dense)
@@ -224,7 +228,9 @@ def _json_list(values: np.ndarray) -> str:
 def _empty(n: int) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for name, (dtype, _, _) in METRICS.items():
-        if dtype == "boolean":
+        if name == "invalid_reason":
+            out[name] = ""
+        elif dtype == "boolean":
             out[name] = False
         elif dtype == "str":
             out[name] = json.dumps([None] * n)

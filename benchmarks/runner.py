@@ -82,7 +82,10 @@ from benchmarks.tables import (
 )
 
 SUCCESS_STATUSES = ("exact", "approximate")
-RUNNER_STATUSES = ("error", "crashed", "memory_exceeded")
+#: statuses the runner sets; ``invalid_path``: the planner said exact/approximate but the path it delivered
+#: fails the certified check (the evaluator's ``valid`` is False; ``invalid_reason`` and the message say why)
+RUNNER_STATUSES = ("error", "crashed", "memory_exceeded", "invalid_path")
+INVALID_PATH = "invalid_path"
 STARTUP_TIMEOUT_S = 900.0  # imports + JIT warm-up of a worker on a slow, busy machine
 MAX_STARTUP_FAILURES = 3
 WARMUP_ENV = "LIFTBENCH_WARMUP"  # "0": no JIT warm-up in the workers
@@ -298,6 +301,11 @@ def execute_run(task: dict[str, Any], send: Callable[[dict], None] | None = None
         row["status"] = "error"
         metrics = {}
     row["eval_time_s"] = time.perf_counter() - t1
+    if row["status"] in SUCCESS_STATUSES and metrics and metrics.get("invalid_reason"):
+        # no invalid path counts as a success, whoever planned it
+        row["message"] = (f"planner returned {row['status']} but its path is not certified valid: "
+                          f"{metrics['invalid_reason']}" + (f" ({row['message']})" if row.get("message") else ""))
+        row["status"] = INVALID_PATH
     for name, col in METRIC_COLUMNS.items():
         v = metrics.get(name)
         if col.dtype == "str" and v is not None and not isinstance(v, str):

@@ -57,7 +57,9 @@ RUN_FIELDS: dict[str, Column] = {
     "seed": Column("Int64", "", "random seed given to the planner (Budget.seed)"),
     "time_limit_s": Column("float64", "s", "the planner's time budget (Budget.time_limit_s)"),
     "status": Column("str", "", "exact, approximate, failed, timeout, invalid_start, invalid_goal "
-                                "(the planner's PlanStatus), or error, crashed, memory_exceeded (the runner's)"),
+                                "(the planner's PlanStatus), or error, crashed, memory_exceeded, invalid_path (the "
+                                "runner's; invalid_path: the planner said exact/approximate but its path fails the "
+                                "certified check)"),
     "message": Column("str", "", "why, when the status is not exact (one line)"),
     "time_s": Column("float64", "s", "wall time of planner.plan() (planning only; empty if the worker was killed)"),
     "cpu_s": Column("float64", "s", "CPU time of the worker process during planner.plan()"),

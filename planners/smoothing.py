@@ -11,8 +11,9 @@ e.g. ``get_planner("dijkstra", smooth={"control_points": 12, "order": 4})``:
    box are clipped into it: the curve stays in their convex hull, hence inside the bounds
    (paths along a joint limit, common for torque-optimal lifts, are otherwise overshot);
 2. sample the curve densely (no more than ``min(cost_step_rad, motion_resolution_rad)`` of
-   joint arc length apart) and check every sample and every chord between samples with
-   ``problem.path_valid`` (joint bounds, static torque limits, collisions);
+   joint arc length apart): these samples, joined by straight chords, are the delivered path,
+   and ``problem.path_valid`` certifies every chord (joint bounds, static torque limits,
+   collisions; the certified check of :mod:`planners.problem.motion`, not sampling);
 3. if it is invalid, refit with twice as many control points (up to ``max_refits`` times);
    a tighter fit follows the raw path more closely, so it inherits its clearance;
 4. if no fit is valid, keep the raw path.
@@ -165,9 +166,7 @@ def fit_smooth_path(
             res.status = "applied" if attempt == 0 else f"refit:{n}"
             res.curve, res.samples, res.reason = curve, samples, ""
             return res
-        bad = samples[~problem.is_valid(samples)]
-        why = problem.invalid_reason(bad[0]) if len(bad) else "a chord between two samples is invalid"
-        res.reason = f"smoothed path with {n} control points is invalid: {why}"
+        res.reason = f"smoothed path with {n} control points is invalid: {problem.path_invalid_reason(samples)}"
     return res
 
 

@@ -1,8 +1,9 @@
 """Test-only planners, registered as a liftbench plugin (``LIFTBENCH_PLUGINS=liftbench_test_planners``).
 
 They let the runner's tests exercise every outcome without depending on the real planners:
-a straight line, a seeded random detour with anytime progress, and planners that raise,
-abort (SIGABRT, like a segfault in a C extension), hang, sleep, or exhaust memory.
+a straight line, a seeded random detour with anytime progress, a planner that claims an exact
+solution for a path through an obstacle, and planners that raise, abort (SIGABRT, like a
+segfault in a C extension), hang, sleep, or exhaust memory.
 """
 
 from __future__ import annotations
@@ -112,3 +113,21 @@ class MemoryHogPlanner(Planner):
         big = np.ones(int(self.options.gigabytes * 2**30 // 8))
         return Plan(PlanStatus.EXACT, waypoints=np.vstack([problem.start, problem.goal]), cost=float(big[0]))
 
+
+
+@register_planner
+class CollidingPlanner(Planner):
+    """Claims ``exact`` for a path whose middle waypoint sits inside the first obstacle (garbage)."""
+
+    name = "test_colliding"
+
+    def solve(self, problem, budget):
+        ob = problem.obstacles[0]
+        target = np.mean([ob.min_m, ob.max_m], axis=0)  # a box's centre
+        # a configuration whose tip is at the target: reach it with the first two links, third folded back
+        rng = np.random.default_rng(0)
+        q = rng.uniform(problem.q_min, problem.q_max, (20000, problem.n))
+        tips = problem.arm.tip(q)
+        mid = q[int(np.argmin(np.linalg.norm(tips - target, axis=1)))]
+        wp = np.vstack([problem.start, mid, problem.goal])
+        return Plan(PlanStatus.EXACT, waypoints=wp, cost=float(problem.path_static_cost(wp)))

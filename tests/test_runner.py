@@ -31,7 +31,7 @@ from benchmarks.tables import (
 TESTS = Path(__file__).resolve().parent
 PLUGIN = "liftbench_test_planners"
 STATUSES = {"exact", "approximate", "failed", "timeout", "invalid_start", "invalid_goal", "error", "crashed",
-            "memory_exceeded"}
+            "memory_exceeded", "invalid_path"}
 
 
 def cli(*args: str, cwd: Path, env: dict | None = None, timeout: float = 300, check: bool = True):
@@ -191,6 +191,31 @@ planner = "test_straight"
     summary = read_table(tmp_path / "out" / "summary.csv").set_index("label")
     assert summary.loc["test_abort", "statuses"] == '{"crashed":1}'
     assert json.loads((tmp_path / "out" / "meta.json").read_text())["status"] == "complete"
+
+
+def test_a_colliding_path_is_an_invalid_path_not_a_success(tmp_path):
+    """A plugin planner claims exact for a path through the shelf's board: status invalid_path, the
+    reason in the row, and a footnote line in the terminal summary."""
+    (tmp_path / "bad.toml").write_text(f"""
+name = "bad"
+scenarios = ["shelf"]
+time_limit_s = 10
+plugins = ["{PLUGIN}"]
+[[planners]]
+planner = "test_colliding"
+""")
+    proc = cli("run", "bad.toml", "--out", "out", "--jobs", "1", cwd=tmp_path)
+    runs = read_table(tmp_path / "out" / "runs.csv")
+    row = runs.iloc[0]
+    assert row["status"] == "invalid_path" and not row["valid"]
+    assert "touches obstacle 1 (box)" in row["invalid_reason"] and "deg" in row["invalid_reason"]
+    assert row["message"].startswith("planner returned exact but its path is not certified valid")
+    summary = read_table(tmp_path / "out" / "summary.csv")
+    assert summary["success_rate"].iloc[0] == 0.0
+    assert summary["statuses"].iloc[0] == '{"invalid_path":1}'
+    assert "not exact: invalid_path 1" in proc.stdout
+    assert "invalid_path: test_colliding on shelf seed 0: segment" in proc.stdout
+    assert "Runs that did not succeed" in (tmp_path / "out" / "summary.md").read_text()
 
 
 # ---------------------------------------------------------------- kill and resume

@@ -63,6 +63,7 @@ STATUS_ENUM: tuple[str, ...] = (
     "error",
     "crashed",
     "memory_exceeded",
+    "invalid_path",
 )
 
 # runs.csv metric column -> OMPL run property (name, type)

@@ -358,9 +358,22 @@ def format_summary(run: RunData) -> str:
         counts = fails["status"].value_counts().to_dict()
         lines += ["", "not exact: " + ", ".join(f"{k} {v}" for k, v in counts.items())
                   + " (details in summary.md / runs.csv)"]
+        lines += _invalid_path_lines(fails)
     lines += ["", "success = status exact and a valid path; medians over successes; gaps: static_cost relative "
                   "to the best any planner found on the problem, and to dijkstra at its finest resolution"]
     return "\n".join(lines)
+
+
+def _invalid_path_lines(fails: pd.DataFrame, limit: int = 10) -> list[str]:
+    """One footnote line per run whose delivered path failed the certified check, with the reason."""
+    bad = fails[fails["status"] == "invalid_path"]
+    out = []
+    for r in bad.head(limit).itertuples():
+        why = next((v for v in (getattr(r, "invalid_reason", None), r.message) if isinstance(v, str) and v), "")
+        out.append(f"  invalid_path: {r.label} on {r.scenario} seed {r.seed}: {why[:300]}")
+    if len(bad) > limit:
+        out.append(f"  ... and {len(bad) - limit} more invalid_path runs (runs.csv)")
+    return out
 
 
 def summary_markdown(run: RunData) -> str:

@@ -1073,16 +1073,11 @@ def _first_invalid(problem: Problem, Q: np.ndarray, times: np.ndarray | None = N
         k = int(bad[0])
         where = f"t = {times[k]:.3f} s" if times is not None else f"point {k + 1} of {len(Q)}"
         return f"invalid configuration at {where}: {problem.invalid_reason(Q[k])}"
-    for k in range(len(Q) - 1):
-        if not problem.motion_valid(Q[k], Q[k + 1]):
-            steps = max(int(np.ceil(np.max(np.abs(Q[k + 1] - Q[k])) / problem.motion_resolution_rad)), 1)
-            for s in range(steps + 1):
-                q = Q[k] + s / steps * (Q[k + 1] - Q[k])
-                reason = problem.invalid_reason(q)
-                if reason:
-                    where = (f"between t = {times[k]:.3f} and {times[k + 1]:.3f} s" if times is not None
-                             else f"on segment {k + 1} of {len(Q) - 1}")
-                    return f"invalid configuration {where}: {reason}"
+    ok = np.asarray(problem.motion_valid(Q[:-1], Q[1:]), dtype=bool)
+    for k in np.flatnonzero(~ok)[:1]:
+        where = (f"between t = {times[k]:.3f} and {times[k + 1]:.3f} s" if times is not None
+                 else f"on segment {k + 1} of {len(Q) - 1}")
+        return f"{where}: {problem.motion_invalid_reason(Q[k], Q[k + 1])}"
     return "the path is invalid"
 
 
