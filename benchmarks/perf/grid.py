@@ -17,6 +17,12 @@ scipy: every stored edge / solve time, since its Dijkstra settles every reachabl
 and ``astar`` / ``modified_dijkstra`` expansions and gaps against ``dijkstra``. Rows of case
 ``fit`` give the exponent k of total time ~ c * nodes^k per implementation (log-log least
 squares over the resolutions it finished).
+
+Rows of case ``shelf@2deg:lattice-check`` (``--quick``: 10 deg) time the lattice build on
+``shelf`` with the edges the Lipschitz bound leaves checked by the certified motion check
+(``problem.motion_valid``, what the planners use) and, in the same run, by the old 1-degree
+sampled check (:func:`planners.problem.motion.sampled_motion_valid_reference`, a reference only),
+alternating, best of ``LATTICE_CHECK_REPEATS``; ``ratio_certified_to_sampled`` is the target's figure.
 """
 
 
@@ -39,6 +45,10 @@ GRID_SCENARIO = "thesis-lift"
 GRID_RESOLUTIONS_DEG = (10.0, 5.0, 3.0, 2.0)
 GRID_QUICK_RESOLUTIONS_DEG = (10.0,)
 NETWORKX_LIMIT_S = 60.0
+LATTICE_CHECK_SCENARIO = "shelf"
+LATTICE_CHECK_RES_DEG = 2.0
+LATTICE_CHECK_QUICK_RES_DEG = 10.0
+LATTICE_CHECK_REPEATS = 2
 
 
 def _ours(problem, res_deg: float, planner: str = "dijkstra", **opts: Any):
@@ -47,12 +57,11 @@ def _ours(problem, res_deg: float, planner: str = "dijkstra", **opts: Any):
     return get_planner(planner, resolution_deg=res_deg, **opts).plan(problem, Budget(time_limit_s=600))
 
 
-def _connectors(problem, lat) -> tuple[int, int, float]:
-    """Nearest valid nodes and the connector costs, as the planners compute them."""
+def _connectors(problem, lat) -> Any:
+    """The start and goal connectors (nodes and costs), as the planners compute them."""
     from planners.grid.grid_planners import _connect
 
-    e = _connect(problem, lat, None)
-    return e.s0, e.g0, e.start_cost + e.goal_cost
+    return _connect(problem, lat, None)
 
 
 def _scipy_shared(problem, res_deg: float) -> dict[str, Any]:
@@ -64,18 +73,24 @@ def _scipy_shared(problem, res_deg: float) -> dict[str, Any]:
 
     t0 = time.perf_counter()
     lat = build_lattice(problem, float(np.deg2rad(res_deg)), "full")
-    s0, g0, conn = _connectors(problem, lat)
+    ends = _connectors(problem, lat)
     t1 = time.perf_counter()
-    A = _csr_from_lattice(lat, csr_matrix)
+    A = _csr_from_lattice(lat, csr_matrix, ends)
     t2 = time.perf_counter()
-    dist = dijkstra(A, directed=True, indices=s0)
+    N = lat.n_nodes
+    dist = dijkstra(A, directed=True, indices=N)  # from the virtual source to the virtual goal
     t3 = time.perf_counter()
-    return {"cost": float(dist[g0]) + conn, "build_time_s": t2 - t0, "lattice_time_s": t1 - t0,
-            "solve_time_s": t3 - t2, "edges": int(A.nnz), "nodes": lat.n_nodes}
+    return {"cost": float(dist[N + 1]), "build_time_s": t2 - t0, "lattice_time_s": t1 - t0,
+            "solve_time_s": t3 - t2, "edges": int(A.nnz), "nodes": N}
 
 
-def _csr_from_lattice(lat, csr_matrix) -> Any:
-    rows, cols, w = [], [], []
+def _csr_from_lattice(lat, csr_matrix, ends: Any) -> Any:
+    """The lattice's edges as a CSR matrix, plus a virtual source N joined to the start connectors'
+    nodes and a virtual goal N + 1 joined from the goal connectors' nodes, at the connectors' costs."""
+    N = lat.n_nodes
+    rows = [np.full(ends.starts.size, N, np.int32), ends.goals.astype(np.int32)]
+    cols = [ends.starts.astype(np.int32), np.full(ends.goals.size, N + 1, np.int32)]
+    w = [ends.start_costs, ends.goal_costs]
     D = len(lat.steps)
     for d in range(D):
         v = np.flatnonzero((lat.edge_bits[:, d >> 3] >> np.uint8(d & 7)) & np.uint8(1)).astype(np.int32)
@@ -85,7 +100,7 @@ def _csr_from_lattice(lat, csr_matrix) -> Any:
         w.append(0.5 * (lat.rate[v] + lat.rate[u]) * lat.dir_length[d])
     r, c, ww = np.concatenate(rows), np.concatenate(cols), np.concatenate(w)
     del rows, cols, w
-    return csr_matrix((ww, (r, c)), shape=(lat.n_nodes, lat.n_nodes))
+    return csr_matrix((ww, (r, c)), shape=(N + 2, N + 2))
 
 
 def _scipy_dense(problem, res_deg: float) -> dict[str, Any]:
@@ -126,21 +141,26 @@ def _scipy_dense(problem, res_deg: float) -> dict[str, Any]:
         w += [c, c]
     r, cc, ww = (np.concatenate(x) for x in (rows, cols, w))
     del rows, cols, w
-    A = csr_matrix((ww, (r.astype(np.int32), cc.astype(np.int32))), shape=(N, N))
-    del r, cc, ww
-    # connectors: nearest valid node (the planners' rule), straight segment, trapezoid
-    conn = 0.0
-    ends = []
-    for qe in (problem.start, problem.goal):
-        d = np.where(valid, np.linalg.norm(q - qe, axis=1), np.inf)
-        i = int(np.argmin(d))
-        c2 = problem.static_cost_rate(np.stack([qe, q[i]]))
-        conn += 0.5 * (c2[0] + c2[1]) * float(d[i])
-        ends.append(i)
+    # connectors (the planners' rule): a virtual source N and goal N + 1 joined to every valid node of
+    # the 3^n block around the node nearest to the start / goal whose straight segment is valid
+    # (else to the nearest valid node), at the trapezoid cost
+    coords = np.stack(np.unravel_index(np.arange(N), shape), axis=-1)
+    for which, qe in ((N, problem.start), (N + 1, problem.goal)):
+        kr = np.clip(np.rint((qe - problem.q_min) / delta), 0, np.array(shape) - 1)
+        near = np.flatnonzero(np.all(np.abs(coords - kr) <= 1, axis=1) & valid)
+        near = near[np.asarray(problem.motion_valid(qe, q[near]), dtype=bool)] if near.size else near
+        if near.size == 0:
+            near = np.array([int(np.argmin(np.where(valid, np.linalg.norm(q - qe, axis=1), np.inf)))])
+        c = 0.5 * (problem.static_cost_rate(qe) + rate[near]) * np.linalg.norm(q[near] - qe, axis=1)
+        r = np.concatenate([r, np.full(near.size, which) if which == N else near])
+        cc = np.concatenate([cc, near if which == N else np.full(near.size, which)])
+        ww = np.concatenate([ww, c])
+    A = csr_matrix((ww, (r.astype(np.int32), cc.astype(np.int32))), shape=(N + 2, N + 2))
+    del r, cc, ww, coords
     t1 = time.perf_counter()
-    dist = dijkstra(A, directed=True, indices=ends[0])
+    dist = dijkstra(A, directed=True, indices=N)
     t2 = time.perf_counter()
-    return {"cost": float(dist[ends[1]]) + conn, "build_time_s": t1 - t0, "solve_time_s": t2 - t1,
+    return {"cost": float(dist[N + 1]), "build_time_s": t1 - t0, "solve_time_s": t2 - t1,
             "edges": int(A.nnz), "nodes": N}
 
 
@@ -154,8 +174,10 @@ def networkx_reference(res_deg: float, scenario: str) -> dict[str, Any]:
     p = load_scenario(scenario)
     t0 = time.perf_counter()
     lat = build_lattice(p, float(np.deg2rad(res_deg)), "full")
-    s0, g0, conn = _connectors(p, lat)
+    ends = _connectors(p, lat)
     G = nx.Graph()
+    G.add_weighted_edges_from(("S", int(v), float(c)) for v, c in zip(ends.starts, ends.start_costs, strict=True))
+    G.add_weighted_edges_from((int(v), "G", float(c)) for v, c in zip(ends.goals, ends.goal_costs, strict=True))
     D = len(lat.steps)
     for d in range(D // 2, D):
         v = np.flatnonzero((lat.edge_bits[:, d >> 3] >> np.uint8(d & 7)) & np.uint8(1))
@@ -163,9 +185,9 @@ def networkx_reference(res_deg: float, scenario: str) -> dict[str, Any]:
         w = 0.5 * (lat.rate[v] + lat.rate[u]) * lat.dir_length[d]
         G.add_weighted_edges_from(zip(v.tolist(), u.tolist(), w.tolist(), strict=True))
     t1 = time.perf_counter()
-    cost = nx.dijkstra_path_length(G, s0, g0)
+    cost = nx.dijkstra_path_length(G, "S", "G")
     t2 = time.perf_counter()
-    return {"cost": cost + conn, "build_time_s": t1 - t0, "solve_time_s": t2 - t1}
+    return {"cost": cost, "build_time_s": t1 - t0, "solve_time_s": t2 - t1}
 
 
 _NX_CHILD = """
@@ -263,7 +285,44 @@ def perf_grid(quick: bool = False) -> list[dict]:
                          "gap_to_dijkstra": p2.cost / plan.cost - 1.0,
                          "corridor_width": p2.stats.get("corridor_width"),
                          "stages": p2.stats.get("stages")})
-    return rows + scaling_fits(rows)
+    return rows + scaling_fits(rows) + lattice_check_rows(quick)
+
+
+def lattice_check_rows(quick: bool = False) -> list[dict]:
+    """The lattice build on shelf with the certified motion check against the old sampled one."""
+    from benchmarks.scenarios import load_scenario
+    from planners.grid.lattice import build_lattice
+    from planners.problem.motion import sampled_motion_valid_reference
+
+    problem = load_scenario(LATTICE_CHECK_SCENARIO)
+    res = LATTICE_CHECK_QUICK_RES_DEG if quick else LATTICE_CHECK_RES_DEG
+    delta = float(np.deg2rad(res))
+
+    def sampled(qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+        return sampled_motion_valid_reference(problem, qa, qb)
+
+    checks = {"certified": None, "sampled-reference": sampled}
+    build_lattice(problem, float(np.deg2rad(30.0)))  # first-call paths
+    best: dict[str, float] = {}
+    stats: dict[str, dict] = {}
+    edges: dict[str, int] = {}
+    for _ in range(LATTICE_CHECK_REPEATS):
+        for name, fn in checks.items():
+            lat, t = _timed(lambda fn=fn: build_lattice(problem, delta, motion_check=fn))
+            best[name] = min(best.get(name, math.inf), t)
+            stats[name] = dict(lat.stats)
+            edges[name] = lat.edge_count()
+            del lat
+    case = f"{LATTICE_CHECK_SCENARIO}@{res:g}deg:lattice-check"
+    rows = []
+    for name in checks:
+        st = stats[name]
+        rows.append({"section": "grid", "case": case, "implementation": f"lattice-{name}", "resolution_deg": res,
+                     "total_time_s": best[name], "build_time_s": best[name], "edges": edges[name],
+                     "edges_certified": st.get("edges_certified"), "edges_dense_checked": st.get("edges_dense_checked"),
+                     "edges_dense_valid": st.get("edges_dense_valid"),
+                     "ratio_certified_to_sampled": best["certified"] / best["sampled-reference"]})
+    return rows
 
 
 def _per_s(count: Any, seconds: Any) -> float | None:
@@ -358,7 +417,8 @@ def plot_scaling(rows: list[dict], path: Path) -> Path | None:
 
 def _format_grid(rows: list[dict]) -> str:
     fits = [r for r in rows if r.get("case") == "fit"]
-    rows = [r for r in rows if r.get("case") != "fit"]
+    checks = [r for r in rows if str(r.get("case", "")).endswith(":lattice-check")]
+    rows = [r for r in rows if r.get("case") != "fit" and r not in checks]
     lines = ["[grid] thesis-lift, 26-neighbour lattice: end to end (build + search / solve)",
              f"  {'case':<20} {'implementation':<28} {'total s':>8} {'build s':>8} {'solve s':>8} "
              f"{'peak MB':>8} {'expanded':>9} {'cost':>12}"]
@@ -383,4 +443,9 @@ def _format_grid(rows: list[dict]) -> str:
         lines.append("    " + ", ".join(f"{f['implementation']} {f['exponent']:.3f}"
                                         + (f" ({f['points']} pts)" if f["points"] != fits[0]["points"] else "")
                                         for f in fits))
+    if checks:
+        lines.append(f"  lattice build, {checks[0]['case'].split(':')[0]}: "
+                     + ", ".join(f"{r['implementation']} {_fmt(r['build_time_s'])} s "
+                                 f"({_fmt(r.get('edges_dense_checked'))} edges past the bound)" for r in checks)
+                     + f"; certified / sampled {_fmt(checks[0]['ratio_certified_to_sampled'])} (target <= 1.2)")
     return "\n".join(lines)

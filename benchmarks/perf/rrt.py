@@ -18,6 +18,12 @@ calls). Three measurements:
 
 ``ratio_vs_length`` is (our iterations per second) / (path-length iterations per second),
 the target being >= 0.5.
+
+``<scenario>:motion-check`` rows (shelf and thesis-lift) --
+:func:`planners.sampling.ompl_measure.motion_check_rates`: RRT* (static objective) iterations
+per second over the same wall time with the certified motion check against the old 1-degree
+sampled check (a compiled reference kept for this only); ``ratio_certified_to_sampled``, target
+>= 0.8.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ QUICK_RATE_SECONDS = 0.3
 ITERATIONS = 2000
 QUICK_ITERATIONS = 200
 CONFIGS: dict[str, dict[str, Any]] = {"ompl-defaults": {}, "k_nearest=False": {"k_nearest": False}}
+MOTION_CHECK_SCENARIOS = ("shelf", "thesis-lift")
 
 
 def _equal_iterations(problem: Any, iterations: int, seed: int, **options: Any) -> dict[str, dict[str, Any]]:
@@ -79,6 +86,18 @@ def perf_rrt(quick: bool = False, seed: int = 0) -> list[dict]:
                          "motion_cost_calls": e["motion_cost_calls"], "calls_per_iteration": e["calls_per_iteration"],
                          "status": e["status"], "static_cost": e["static_cost"],
                          "ratio_vs_length": e["iterations_per_s"] / eq["length"]["iterations_per_s"]})
+    from planners.sampling.ompl_measure import motion_check_rates
+
+    for scen in MOTION_CHECK_SCENARIOS:
+        r = motion_check_rates(load_scenario(scen), seconds, seed)
+        for check in ("sampled_reference", "certified"):
+            e = r[check]
+            rows.append({"section": "rrt", "case": f"{scen}:motion-check", "config": "ompl-defaults",
+                         "objective": "static", "motion_check": check, "seconds": seconds,
+                         "iterations": e["iterations"], "iterations_per_s": e["iterations_per_s"],
+                         "vertices": e["vertices"], "motion_checks": e["motion_checks"], "status": e["status"],
+                         "static_cost": e["static_cost"],
+                         "ratio_certified_to_sampled": r["ratio_certified_to_sampled"]})
     calls = motion_cost_call_times(problem, 2000 if quick else 20000, seed)
     for variant, us in calls.items():
         rows.append({"section": "rrt", "case": "motion-cost-call", "config": "PathGeometric.cost",
@@ -93,7 +112,7 @@ def format_rrt(rows: list[dict]) -> str:
     lines = [f"[rrt] RRT* on {SCENARIO}: torque objective (Python motionCost) vs OMPL's C++ path length",
              f"  {'case':<34} {'objective':<16} {'iters':>7} {'iters/s':>9} {'calls/iter':>10} {'ratio':>7}"]
     for r in rows:
-        if r["case"] == "motion-cost-call":
+        if r["case"] == "motion-cost-call" or r["case"].endswith(":motion-check"):
             continue
         lines.append(f"  {r['case']:<34} {r['objective']:<16} {_fmt(r.get('iterations')):>7} "
                      f"{_fmt(r.get('iterations_per_s')):>9} {_fmt(r.get('calls_per_iteration')):>10} "
@@ -104,4 +123,12 @@ def format_rrt(rows: list[dict]) -> str:
                      + ", ".join(f"{r['objective']} {_fmt(r['us_per_call'])} ({_fmt(r['slowdown_vs_cpp_length'])}x)"
                                  for r in calls))
     lines.append("  ratio = iterations/s / path-length iterations/s (target >= 0.5)")
+    checks = [r for r in rows if r["case"].endswith(":motion-check")]
+    if checks:
+        lines.append("  motion check (static objective, equal time): "
+                     + ", ".join(f"{r['case'].split(':')[0]} {r['motion_check']} {_fmt(r['iterations_per_s'])} it/s"
+                                 for r in checks))
+        lines.append("  certified / sampled iterations/s (target >= 0.8): "
+                     + ", ".join(f"{r['case'].split(':')[0]} {_fmt(r['ratio_certified_to_sampled'])}"
+                                 for r in checks if r["motion_check"] == "certified"))
     return "\n".join(lines)

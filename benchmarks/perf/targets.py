@@ -7,7 +7,8 @@ import math
 from typing import Any
 
 from benchmarks.perf.common import _fmt
-from benchmarks.perf.grid import GRID_SCENARIO
+from benchmarks.perf.grid import GRID_SCENARIO, LATTICE_CHECK_RES_DEG, LATTICE_CHECK_SCENARIO
+from benchmarks.perf.rrt import MOTION_CHECK_SCENARIOS
 from benchmarks.perf.suite import SUITE_JOBS
 
 
@@ -60,6 +61,13 @@ def perf_targets(rows: list[dict]) -> list[dict]:
     add("grid", "modified_dijkstra expansions: dijkstra / modified @2deg", md2.get("expansion_ratio_vs_dijkstra"),
         ">=", 10.0, f"gap to dijkstra {_fmt(md2.get('gap_to_dijkstra'))}", need2)
 
+    lc = _find(rows, section="grid", case=f"{LATTICE_CHECK_SCENARIO}@{LATTICE_CHECK_RES_DEG:g}deg:lattice-check",
+               implementation="lattice-certified") or {}
+    add("grid", f"lattice build @{LATTICE_CHECK_RES_DEG:g}deg on {LATTICE_CHECK_SCENARIO}: certified / sampled check "
+        "time", lc.get("ratio_certified_to_sampled"), "<=", 1.2,
+        f"certified {_fmt(lc.get('build_time_s'))} s, {_fmt(lc.get('edges_dense_checked'))} edges past the bound",
+        need2)
+
     st = [r for r in rows if r.get("section") == "dynamics" and r.get("case") == "static_torques"
           and r.get("ratio") is not None and math.isfinite(r["ratio"])]
     worst = min(st, key=lambda r: r["ratio"]) if st else {}
@@ -72,6 +80,13 @@ def perf_targets(rows: list[dict]) -> list[dict]:
             r = _find(rows, section="rrt", case=f"{config}:{how}", objective="static") or {}
             add("rrt", f"RRT* torque / path-length iterations/s ({config}, {how})", r.get("ratio_vs_length"), ">=",
                 0.5, f"{_fmt(r.get('iterations_per_s'))} it/s, {_fmt(r.get('calls_per_iteration'))} cost calls/it")
+
+    for scen in MOTION_CHECK_SCENARIOS:
+        r = _find(rows, section="rrt", case=f"{scen}:motion-check", objective="static",
+                  motion_check="certified") or {}
+        add("rrt", f"RRT* iterations/s, certified / sampled motion check ({scen})",
+            r.get("ratio_certified_to_sampled"), ">=", 0.8,
+            f"{_fmt(r.get('iterations_per_s'))} it/s, {_fmt(r.get('motion_checks'))} motion checks")
 
     s = _find(rows, section="suite") or {}
     add("suite", f"default suite wall time, --jobs {SUITE_JOBS} (s)",

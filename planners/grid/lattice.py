@@ -3,15 +3,17 @@
 Node validity and node cost rate come from the problem's own batched functions
 (``problem.is_valid``, ``problem.static_cost_rate``), evaluated for all nodes in a few
 chunked calls. An edge a -> b exists when both nodes are valid and the straight
-motion between them is valid, ``problem.motion_valid(a, b)``; its cost is the
+motion between them is certified valid, ``problem.motion_valid(a, b)`` (the certified check
+of :mod:`planners.problem.motion`); its cost is the
 trapezoid 0.5 (c(a) + c(b)) ||q_a - q_b||. Edge validity is kept as one bit per
 (node, direction) in ``edge_bits``, the form the search kernel reads.
 
 Fast edge validity (``edge_check="lipschitz"``, the default for a plain :class:`Problem`):
-checking all ~26 N edges densely is too slow for millions of nodes, so every edge is
-first tested against a conservative bound that proves the whole straight segment
-valid, and only the edges the bound cannot certify are checked with
-``problem.motion_valid`` (batched). Along a segment q(s) = q_a + s (q_b - q_a), s in [0, 1],
+calling the certified check on all ~26 N edges costs more than needed for millions of
+nodes, so every edge is first tested, from the node margins already computed, against
+the bound that the certified check applies first to a whole segment (below), and only
+the edges it cannot certify go to ``problem.motion_valid`` (batched), which subdivides.
+Along a segment q(s) = q_a + s (q_b - q_a), s in [0, 1],
 the absolute link angles phi_j(s) move linearly by dphi_j = sum_{l <= j} dq_l.
 
 * Torques. tau_i(q) = sum_{j >= i} k_j cos phi_j, so |d tau_i / ds| <= B_i = sum_{j >= i} |k_j| |dphi_j|
@@ -27,9 +29,10 @@ the absolute link angles phi_j(s) move linearly by dphi_j = sum_{l <= j} dq_l.
   the link clear on the whole segment.
 * Bounds. The joint box is convex, so a segment between two lattice nodes stays inside.
 
-An edge so certified is valid on the continuous segment, hence also at every sample
-``motion_valid`` would check, so the edge set equals the dense one exactly (a test
-compares them). Margins and clearances are stored as float32 rounded toward -inf and
+An edge so certified is valid on the continuous segment, and ``motion_valid`` certifies it
+too (same bound, exact margins), so the edge set equals the ``edge_check="dense"`` one
+(every edge through ``motion_valid``; a test compares them, and checks both against an
+independent geometric oracle). Margins and clearances are stored as float32 rounded toward -inf and
 the bounds are inflated by a relative 1e-9, so rounding cannot make the test unsound.
 Problems whose validity functions are overridden (test doubles) or obstacles of other
 kinds fall back to ``edge_check="dense"``.
@@ -114,6 +117,8 @@ class Lattice:
         edge_bits: (N, ceil(D/8)) uint8 edge validity (see :class:`planners.grid.search_kernel.StrideGraph`).
         edge_check: "lipschitz" or "dense" (see the module docstring).
         stats: figures of the build (seconds, certified and densely checked edges).
+        motion_check: ``f(qa, qb) -> (m,) bool`` for the edges the bound leaves; None (always, except
+            in ``liftbench perf``'s reference measurement): ``problem.motion_valid``.
     """
 
     problem: Problem
@@ -130,6 +135,7 @@ class Lattice:
     edge_bits: np.ndarray
     edge_check: str
     stats: dict[str, Any] = field(default_factory=dict)
+    motion_check: Any = None
     _tmarg: np.ndarray | None = None
     _cmarg: np.ndarray | None = None
     _tB: np.ndarray | None = None
@@ -271,7 +277,7 @@ class Lattice:
             v, d = vs[a:a + PAIR_CHUNK], ds[a:a + PAIR_CHUNK]
             qa = self.config(v)
             qb = qa + self.steps[d] * self.resolution_rad
-            ok = np.asarray(p.motion_valid(qa, qb), dtype=bool)
+            ok = np.asarray((self.motion_check or p.motion_valid)(qa, qb), dtype=bool)
             _set_bits(self.edge_bits, v[ok], d[ok], self.dir_offset, D)
             ndense_ok += int(ok.sum())
         st = self.stats
@@ -346,6 +352,7 @@ def build_lattice(
     evaluate: bool = True,
     edge_check: str = "auto",
     deadline: float | None = None,
+    motion_check: Any = None,
 ) -> Lattice:
     """The lattice of ``problem`` at spacing ``resolution_rad``.
 
@@ -356,6 +363,7 @@ def build_lattice(
         evaluate: compute every node and edge now (else call :meth:`Lattice.evaluate` on regions).
         edge_check: "auto" (lipschitz when supported), "lipschitz" or "dense".
         deadline: ``time.perf_counter()`` value after which :class:`LatticeTimeout` is raised.
+        motion_check: see :class:`Lattice` (for measurement only; None is the problem's certified check).
     """
     if not (resolution_rad > 0):
         raise ValueError(f"resolution must be > 0, got {resolution_rad!r}")
@@ -382,7 +390,7 @@ def build_lattice(
         q_lo=np.asarray(problem.q_min, dtype=float).copy(), steps=steps, dir_offset=steps @ strides,
         dir_length=np.linalg.norm(steps, axis=1) * float(resolution_rad),
         valid=np.zeros(N, np.uint8), evaluated=np.zeros(N, np.uint8), rate=np.zeros(N),
-        edge_bits=np.zeros((N, (D + 7) // 8), np.uint8), edge_check=edge_check,
+        edge_bits=np.zeros((N, (D + 7) // 8), np.uint8), edge_check=edge_check, motion_check=motion_check,
     )
     if evaluate:
         lat.evaluate(None, deadline=deadline)
