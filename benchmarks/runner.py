@@ -44,13 +44,20 @@ from benchmarks.tables import (
     repair_tail,
     write_table,
 )
-from benchmarks.worker import evaluate_plan, execute_run, utc_now, worker_main
+from benchmarks.worker import (
+    INVALID_PATH,
+    RUNNER_STATUSES,
+    SUCCESS_STATUSES,
+    evaluate_plan,
+    execute_run,
+    utc_now,
+    worker_main,
+)
 
 # re-exported: these lived here before the worker pool moved to benchmarks.pool / benchmarks.worker
-__all__ = ["DaskExecutor", "WorkerPool", "evaluate_plan", "execute_run", "worker_main"]
+__all__ = ["INVALID_PATH", "RUNNER_STATUSES", "SUCCESS_STATUSES", "DaskExecutor", "WorkerPool", "evaluate_plan",
+           "execute_run", "worker_main"]
 
-SUCCESS_STATUSES = ("exact", "approximate")
-RUNNER_STATUSES = ("error", "crashed", "memory_exceeded")
 WARMUP_ENV = "LIFTBENCH_WARMUP"  # "0": no JIT warm-up in the workers
 RUN_FILES = ("runs.csv", "progress.csv", "summary.csv", "summary.md", "meta.json")
 RUN_DIRS = ("paths", "logs")

@@ -58,7 +58,9 @@ RUN_FIELDS: dict[str, Column] = {
     "time_limit_s": Column("float64", "s", "the planner's time budget (Budget.time_limit_s)"),
     "max_iterations": Column("Int64", "", "the planner's iteration cap (Budget.max_iterations; empty: none)"),
     "status": Column("str", "", "exact, approximate, failed, timeout, invalid_start, invalid_goal "
-                                "(the planner's PlanStatus), or error, crashed, memory_exceeded (the runner's)"),
+                                "(the planner's PlanStatus), or error, crashed, memory_exceeded, invalid_path (the "
+                                "runner's; invalid_path: the planner said exact/approximate but its path fails the "
+                                "certified check)"),
     "message": Column("str", "", "why, when the status is not exact (one line)"),
     "time_s": Column("float64", "s", "wall time of planner.plan() (planning only; empty if the worker was killed)"),
     "cpu_s": Column("float64", "s", "CPU time of the worker process during planner.plan()"),

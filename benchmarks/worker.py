@@ -33,6 +33,12 @@ import numpy as np
 from benchmarks.suites import load_plugins
 from benchmarks.tables import METRIC_COLUMNS, PLANNER_STATS, RUNS_COLUMNS, canonical_json, to_jsonable
 
+SUCCESS_STATUSES = ("exact", "approximate")
+#: statuses the runner sets; ``invalid_path``: the planner said exact/approximate but the path it delivered
+#: fails the certified check (the evaluator's ``valid`` is False; ``invalid_reason`` and the message say why)
+RUNNER_STATUSES = ("error", "crashed", "memory_exceeded", "invalid_path")
+INVALID_PATH = "invalid_path"
+
 
 def utc_now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
@@ -247,6 +253,11 @@ def execute_run(task: dict[str, Any], send: Callable[[dict], None] | None = None
         row["status"] = "error"
         metrics = {}
     row["eval_time_s"] = time.perf_counter() - t1
+    if row["status"] in SUCCESS_STATUSES and metrics and metrics.get("invalid_reason"):
+        # no invalid path counts as a success, whoever planned it
+        row["message"] = (f"planner returned {row['status']} but its path is not certified valid: "
+                          f"{metrics['invalid_reason']}" + (f" ({row['message']})" if row.get("message") else ""))
+        row["status"] = INVALID_PATH
     for name, col in METRIC_COLUMNS.items():
         v = metrics.get(name)
         if col.dtype == "str" and v is not None and not isinstance(v, str):
