@@ -218,7 +218,8 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path):
     cli("run", "slow.toml", "--out", "whole", "--jobs", "2", cwd=tmp_path)
 
     exe = Path(sys.executable).with_name("liftbench")
-    env = dict(os.environ, PYTHONPATH=str(TESTS))
+    # the caller's PYTHONPATH kept (a worktree first), as cli() does, so both halves run the same code
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.Popen([str(exe), "run", "slow.toml", "--out", "cut", "--jobs", "2"], cwd=tmp_path, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     runs_csv = tmp_path / "cut" / "runs.csv"
