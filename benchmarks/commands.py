@@ -35,6 +35,8 @@ def cmd_list(args: argparse.Namespace) -> int:
     for name in available_planners():
         info = planner_info(name)
         flags = [f for f in ("anytime", "exact_on_discretisation", "stochastic") if info[f]]
+        if info.get("supports_max_iterations"):
+            flags.append("max_iterations")
         print(f"  {name:<18} {info['summary']}" + (f"  [{', '.join(flags)}]" if flags else ""))
         opts = ", ".join(f"{k}={v!r}" for k, v in info["options"].items())
         print(f"  {'':<18}   {opts}")
