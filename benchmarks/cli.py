@@ -83,6 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", action="append", metavar="FILE", help="also write FILE (.csv or .md), repeatable")
     s.add_argument("--fail-on-worse", action="store_true", help="exit code 1 when anything got worse")
     s.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
+    s.add_argument("--rtol", type=float, default=1e-9,
+                   help="samples equal value for value within this relative tolerance are the same (default 1e-9)")
 
     s = sub.add_parser("thesis", help="reproduce the thesis's worked examples")
     s.add_argument("--out", default="results/thesis", metavar="DIR", help="output directory")

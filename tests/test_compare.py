@@ -61,6 +61,10 @@ def synthetic(tmp_path_factory):
             side.append(_row(len(side), "two-link", "dijkstra@5deg", "dijkstra", s, static_cost=7.25, dynamic=3.5))
         a.append(_row(len(a), "two-link", "astar@5deg", "astar", s, static_cost=6.0, dynamic=2.0))
         b.append(_row(len(b), "two-link", "astar@5deg", "astar", s, static_cost=5.5, dynamic=2.0))
+        # the last bits of a deterministic value moved (another summation order): numerical noise, same
+        a.append(_row(len(a), "two-link", "noise", "modified_dijkstra", s, static_cost=7.25, dynamic=3.5))
+        b.append(_row(len(b), "two-link", "noise", "modified_dijkstra", s, static_cost=7.25 * (1 + 1e-13),
+                      dynamic=3.5))
     a.append(_row(len(a), "two-link", "gone", "rrtconnect", 0, static_cost=9.0, dynamic=1.0))
     b.append(_row(len(b), "shelf", "dijkstra@5deg", "dijkstra", 0, static_cost=9.0, dynamic=1.0))
     for name, rows in (("a", a), ("b", b)):
@@ -96,6 +100,10 @@ def test_verdicts_as_constructed(synthetic):
     assert kept["verdict"] == "same" and kept["n_a"] == 20 and kept["n_b"] == 8 and kept["p_value"] == 1.0
 
     assert set(df[(df["label"] == "dijkstra@5deg") & (df["scenario"] == "two-link")]["verdict"]) == {"same"}
+    noise = _get(df, "noise", "static_cost")
+    assert noise["verdict"] == "same" and noise["test"] == "identical" and "within a relative" in noise["note"]
+    strict = compare_runs(root / "a", root / "b", metrics=("static_cost",), rtol=0.0).rows
+    assert _get(strict, "noise", "static_cost")["verdict"] == "worse"  # no tolerance: a (tiny) change
     a = _get(df, "astar@5deg", "static_cost")
     assert a["verdict"] == "better" and a["test"] == "deterministic" and a["change"] == pytest.approx(-0.5)
 

@@ -16,8 +16,9 @@ the candidate), and for each quantity:
 
 Verdicts at significance level ``alpha`` (default 0.05), per quantity:
 
-- ``same``: no difference detectable at ``alpha`` (identical samples, e.g. deterministic planners
-  or seeded iteration-budget runs, always give ``same``);
+- ``same``: no difference detectable at ``alpha``; identical samples (sorted, value for value
+  within a relative :data:`RTOL` = 1e-9, ``--rtol``), e.g. deterministic planners or seeded
+  iteration-budget runs, always give ``same``;
 - ``better`` / ``worse``: p < alpha and the shift in the metric's good / bad direction
   (:func:`direction`: lower is better for costs, times, lengths and memory; higher for margins
   and clearance);
@@ -55,6 +56,9 @@ from benchmarks.tables import RUNS_COLUMNS, Column, read_table, write_table
 
 DEFAULT_METRICS: tuple[str, ...] = ("static_cost", "static_cost_smoothed", "dynamic_cost_N2m2s", "toppra_duration_s")
 EXACT_LIMIT = 10_000  # m * n up to which the Mann-Whitney null distribution is computed exactly
+# samples that match value for value within this relative tolerance are the same: a change in the last
+# bits (another summation order in the evaluator) is numerical noise, not a planner that changed
+RTOL = 1e-9
 
 LOWER_IS_BETTER = frozenset({
     "static_cost", "static_cost_smoothed", "dynamic_cost_N2m2s", "toppra_duration_s", "joint_path_length_rad",
@@ -261,7 +265,16 @@ def _success_row(ga: pd.DataFrame, gb: pd.DataFrame, oka: pd.Series, okb: pd.Ser
     return row
 
 
-def _metric_row(q: str, xa: np.ndarray, xb: np.ndarray, alpha: float, det: bool) -> dict[str, Any]:
+def _matches(xa: np.ndarray, xb: np.ndarray, rtol: float) -> bool:
+    """Equal samples: the same size and, sorted, equal value for value within ``rtol`` (inf equal to inf)."""
+    if len(xa) != len(xb):
+        return False
+    a, b = np.sort(xa), np.sort(xb)
+    return bool(np.all((a == b) | (np.abs(a - b) <= rtol * np.maximum(np.abs(a), np.abs(b)))))
+
+
+def _metric_row(q: str, xa: np.ndarray, xb: np.ndarray, alpha: float, det: bool,
+                rtol: float = RTOL) -> dict[str, Any]:
     sign = direction(q)
     row: dict[str, Any] = {"quantity": q, "n_a": len(xa), "n_b": len(xb), "note": ""}
     if len(xa) == 0 or len(xb) == 0:
@@ -272,14 +285,23 @@ def _metric_row(q: str, xa: np.ndarray, xb: np.ndarray, alpha: float, det: bool)
         return row
     ma, mb = float(np.median(xa)), float(np.median(xb))
     row.update(a=ma, b=mb, change=mb - ma)
-    if np.array_equal(np.sort(xa), np.sort(xb)):
+    if _matches(xa, xb, rtol):
         row.update(verdict="same", test="identical", p_value=1.0, shift=0.0, shift_ci_lo=0.0, shift_ci_hi=0.0)
+        if not np.array_equal(np.sort(xa), np.sort(xb)):
+            row["note"] = f"equal within a relative {rtol:g}"
         return row
-    if det and xa.min() == xa.max() and xb.min() == xb.max():
+    if (det and _matches(np.full(len(xa), xa[0]), xa, rtol) and _matches(np.full(len(xb), xb[0]), xb, rtol)
+            and not _matches(xa[:1], xb[:1], rtol)):
         row.update(verdict=_directed(mb - ma, sign), test="deterministic", shift=mb - ma, shift_ci_lo=mb - ma,
                    shift_ci_hi=mb - ma, note="deterministic planner: constant on both sides, the value changed")
         return row
-    mw = mann_whitney(xa, xb, alpha)
+    fa, fb = xa[np.isfinite(xa)], xb[np.isfinite(xb)]
+    if len(fa) == 0 or len(fb) == 0:
+        row.update(verdict="n/a", test="", note=f"no finite {q} on one side (inf values are not ranked)")
+        return row
+    if len(fa) < len(xa) or len(fb) < len(xb):
+        row["note"] = "inf values left out of the test"
+    mw = mann_whitney(fa, fb, alpha)
     row.update(shift=mw.shift, shift_ci_lo=mw.lo, shift_ci_hi=mw.hi, p_value=mw.p_value,
                test=f"mann_whitney_{mw.method}")
     if mw.p_value < alpha:
@@ -287,7 +309,8 @@ def _metric_row(q: str, xa: np.ndarray, xb: np.ndarray, alpha: float, det: bool)
     else:
         row["verdict"] = "same"
     if math.isnan(mw.lo):
-        row["note"] = f"too few successes for a {100 * (1 - alpha):g} % interval"
+        row["note"] = "; ".join(x for x in (row["note"], f"too few successes for a {100 * (1 - alpha):g} % "
+                                                         "interval") if x)
     return row
 
 
@@ -327,7 +350,7 @@ def _runs_of(run: RunData | Path | str, metrics: tuple[str, ...]) -> tuple[Path,
 
 
 def compare_runs(a: RunData | Path | str, b: RunData | Path | str, metrics: tuple[str, ...] = DEFAULT_METRICS,
-                 alpha: float = 0.05) -> Comparison:
+                 alpha: float = 0.05, rtol: float = RTOL) -> Comparison:
     """Compare run B against run A (see the module docstring).
 
     ``a`` and ``b``: run directories (only the columns compare needs are read, so a run written
@@ -335,6 +358,8 @@ def compare_runs(a: RunData | Path | str, b: RunData | Path | str, metrics: tupl
     """
     if not 0 < alpha < 1:
         raise LiftbenchError(f"--alpha must be in (0, 1), got {alpha}")
+    if not 0 <= rtol < 1:
+        raise LiftbenchError(f"--rtol must be in [0, 1), got {rtol}")
     metrics = check_metrics(metrics)
     dir_a, runs_a = _runs_of(a, metrics)
     dir_b, runs_b = _runs_of(b, metrics)
@@ -355,7 +380,7 @@ def compare_runs(a: RunData | Path | str, b: RunData | Path | str, metrics: tupl
         for q in metrics:
             xa = ga.loc[oka[ga.index], q].astype("float64").to_numpy()
             xb = gb.loc[okb[gb.index], q].astype("float64").to_numpy()
-            group.append(_metric_row(q, xa[np.isfinite(xa)], xb[np.isfinite(xb)], alpha, det))
+            group.append(_metric_row(q, xa[~np.isnan(xa)], xb[~np.isnan(xb)], alpha, det, rtol))
         gv = _group_verdict([r["verdict"] for r in group])
         for r in group:
             r.update(scenario=key[0], sweep=key[1], label=key[2], planner=planner, alpha=alpha, group_verdict=gv,
@@ -414,12 +439,16 @@ def _table(cmp: Comparison) -> tuple[list[str], list[list[str]]]:
 
 
 def _apart(cmp: Comparison) -> list[str]:
+    """One line per side: each label present only there, with its problems."""
     out = []
     for side in ("a", "b"):
         rows = cmp.rows[cmp.rows["verdict"] == f"only_in_{side}"]
         if len(rows):
-            items = [f"{r.label} on {r.scenario}" + (f" ({sweep_text(r.sweep)})" if sweep_text(r.sweep) else "")
-                     for r in rows.itertuples()]
+            by_label: dict[str, list[str]] = {}
+            for r in rows.itertuples():
+                by_label.setdefault(r.label, []).append(
+                    r.scenario + (f" ({sweep_text(r.sweep)})" if sweep_text(r.sweep) else ""))
+            items = [f"{label} on {', '.join(problems)}" for label, problems in by_label.items()]
             out.append(f"only in {side.upper()} ({cmp.dir_a if side == 'a' else cmp.dir_b}): " + "; ".join(items))
     return out
 
@@ -469,11 +498,12 @@ def write_comparison(cmp: Comparison, path: Path | str) -> Path:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    """``liftbench compare DIR_A DIR_B [--metric M,...] [--out FILE] [--fail-on-worse] [--alpha A]``."""
+    """``liftbench compare DIR_A DIR_B [--metric M,...] [--out FILE] [--fail-on-worse] [--alpha A] [--rtol R]``."""
     metrics = DEFAULT_METRICS
     if args.metric:
         metrics = tuple(m.strip() for m in args.metric.split(",") if m.strip())
-    cmp = compare_runs(args.dir_a, args.dir_b, metrics=metrics, alpha=float(args.alpha))
+    cmp = compare_runs(args.dir_a, args.dir_b, metrics=metrics, alpha=float(args.alpha),
+                       rtol=float(getattr(args, "rtol", RTOL)))
     print(format_comparison(cmp))
     for out in args.out or []:
         print(f"wrote {write_comparison(cmp, out)}")
