@@ -16,9 +16,12 @@ q(s) = q_a + s (q_b - q_a), s in [0, 1]:
 * ``INVALID``: a witness s whose configuration is invalid (``Problem.is_valid`` is False there);
 * ``BELOW_TOLERANCE``: conservatively invalid: the segment could not be certified with
   sub-segments so short that no link point moves more than ``TOL_M`` = 1e-6 m (1 µm) and no
-  static torque changes by more than ``TOL_NM`` = 1e-6 N·m over one of them. This only happens
-  when the motion comes within about those tolerances of touching an obstacle or of a torque
-  limit; the witness is the configuration where it does.
+  static torque changes by more than ``TOL_NM`` = 1e-6 N·m over one of them. The failing
+  sub-segment then has c(s0) + c(s1) <= D <= TOL_M (or the torque analogue), so its witness end
+  lies within TOL_M / 2 of touching an obstacle (or TOL_NM / 2 of a torque limit). Conversely a
+  motion whose every configuration keeps its links more than TOL_M / 2 clear and its torques
+  more than TOL_NM / 2 inside the limits is always certified (at sub-segments with D <= TOL_M
+  both ends' clearances sum to more than D). Tested against an independent oracle.
 
 **The bound.** Let phi_j = q_1 + ... + q_j be the absolute angle of link j. Along a
 sub-segment [s0, s1] of width w each phi_j moves linearly by w dphi_j, with
@@ -60,6 +63,7 @@ certified check against.
 from __future__ import annotations
 
 import math
+import types
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -159,13 +163,17 @@ in_bounds_nb = njit(cache=True)(_in_bounds)
 # ----------------------------------------------------------------------------- the certified motion
 
 
-def certify_motion_py(evaluate, c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
+def certify_motion_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
     """The certified check of the motion qa -> qb ((n,) each, rad); see the module docstring.
 
+    Configurations are evaluated by the global ``_margins(c, q, pos, tm, cm) -> bool``, which fills
+    the torque margins tm (N·m) and link clearances cm (m) of q: :func:`stock_margins` in the
+    compiled :func:`certify_motion`; a problem's Python function in :func:`python_certifier`'s copy
+    of this same code. (A global, not an argument: numba cannot cache functions that take
+    functions as arguments.)
+
     Args:
-        evaluate: ``evaluate(c, q, pos, tm, cm) -> bool`` filling the torque margins tm (N·m)
-            and link clearances cm (m) of q (:func:`stock_margins`, or a Python function).
-        c: the constants ``evaluate`` reads; kabs: |k_j| (n,), N·m; lengths: L_j (n,), m;
+        c: the constants ``_margins`` reads; kabs: |k_j| (n,), N·m; lengths: L_j (n,), m;
         lo, hi: joint bounds (n,), rad; tol_m, tol_nm: the tolerances, m and N·m.
         witness: (1,) array; receives the witness parameter s in [0, 1] (INVALID, BELOW_TOLERANCE).
 
@@ -208,13 +216,13 @@ def certify_motion_py(evaluate, c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm,
     cm = np.empty(n)
     for j in range(n):
         q[j] = qa[j]
-    if not evaluate(c, q, pos, tm, cm):
+    if not _margins(c, q, pos, tm, cm):
         return INVALID
     for j in range(n):
         TA[0, j] = tm[j]
         CA[0, j] = cm[j]
         q[j] = qb[j]
-    if not evaluate(c, q, pos, tm, cm):
+    if not _margins(c, q, pos, tm, cm):
         witness[0] = 1.0
         return INVALID
     for j in range(n):
@@ -260,7 +268,7 @@ def certify_motion_py(evaluate, c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm,
         sm = 0.5 * (s0 + s1)
         for j in range(n):
             q[j] = qa[j] + sm * dq[j]
-        if not evaluate(c, q, pos, tm, cm):
+        if not _margins(c, q, pos, tm, cm):
             witness[0] = sm
             return INVALID
         # left half [s0, sm] goes on top (checked next), right half [sm, s1] below it
@@ -278,22 +286,26 @@ def certify_motion_py(evaluate, c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm,
     return VALID
 
 
+_margins = stock_margins
 certify_motion = njit(cache=True)(certify_motion_py)
 
 
-def motion_rows_py(evaluate, c, kabs, lengths, lo, hi, QA, QB, tol_m, tol_nm, verdict, witness):
-    """:func:`certify_motion` for each row of QA, QB (m, n); writes verdict (m,) int8 and witness s (m,)."""
-    w = np.empty(1)
-    for r in range(QA.shape[0]):
-        verdict[r] = certify_motion(evaluate, c, kabs, lengths, lo, hi, QA[r], QB[r], tol_m, tol_nm, w)
-        witness[r] = w[0]
-
-
-motion_rows = njit(cache=True)(motion_rows_py)
+def python_certifier(margins: Callable) -> Callable:
+    """:func:`certify_motion_py` (the same code object) run in Python with ``margins`` as ``_margins``."""
+    return types.FunctionType(certify_motion_py.__code__, {**globals(), "_margins": margins}, "certify_motion_py")
 
 
 @njit(cache=True)
-def motion_tuple(evaluate, c, kabs, lengths, lo, hi, tol_m, tol_nm, q):  # pragma: no cover - compiled
+def motion_rows(c, kabs, lengths, lo, hi, QA, QB, tol_m, tol_nm, verdict, witness):  # pragma: no cover
+    """:func:`certify_motion` for each row of QA, QB (m, n); writes verdict (m,) int8 and witness s (m,)."""
+    w = np.empty(1)
+    for r in range(QA.shape[0]):
+        verdict[r] = certify_motion(c, kabs, lengths, lo, hi, QA[r], QB[r], tol_m, tol_nm, w)
+        witness[r] = w[0]
+
+
+@njit(cache=True)
+def motion_tuple(c, kabs, lengths, lo, hi, tol_m, tol_nm, q):  # pragma: no cover - compiled
     """OMPL's motion callback: is the motion q[:n] -> q[n:] (a tuple of 2n floats) certified valid?"""
     n = len(q) // 2
     qa = np.empty(n)
@@ -302,11 +314,11 @@ def motion_tuple(evaluate, c, kabs, lengths, lo, hi, tol_m, tol_nm, q):  # pragm
         qa[j] = q[j]
         qb[j] = q[n + j]
     w = np.empty(1)
-    return certify_motion(evaluate, c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, w) == VALID
+    return certify_motion(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, w) == VALID
 
 
 @njit(cache=True)
-def state_tuple(evaluate, c, lo, hi, q):  # pragma: no cover - compiled
+def state_tuple(c, lo, hi, q):  # pragma: no cover - compiled
     """OMPL's state callback: is the configuration q (a tuple of n floats) valid?"""
     n = len(q)
     x = np.empty(n)
@@ -314,7 +326,7 @@ def state_tuple(evaluate, c, lo, hi, q):  # pragma: no cover - compiled
         x[j] = q[j]
     if not in_bounds_nb(lo, hi, x):
         return False
-    return evaluate(c, x, np.empty((1, n + 1, 2)), np.empty(n), np.empty(n))
+    return stock_margins(c, x, np.empty((1, n + 1, 2)), np.empty(n), np.empty(n))
 
 
 # ----------------------------------------------------------------------------- per-problem data
@@ -329,8 +341,8 @@ class ValidityData:
             floors (m,), link_radius m), the tuple :func:`stock_margins` reads.
         kabs: |k_j|, N·m; lengths: L_j, m; lo, hi: joint bounds, rad.
         others: obstacles of other kinds (checked by their own ``segment_distance``).
-        compiled: the certified check runs compiled (False when ``others`` is not empty).
-        evaluate: the per-configuration function the check calls.
+        compiled: the certified check runs compiled (False when ``others`` is not empty; then
+            ``certify`` is :func:`python_certifier` of the problem's own batched functions).
         tol_m, tol_nm: the certification tolerances, m and N·m.
     """
 
@@ -341,7 +353,7 @@ class ValidityData:
     hi: np.ndarray
     others: tuple
     compiled: bool
-    evaluate: Callable
+    certify: Callable | None = None
     tol_m: float = TOL_M
     tol_nm: float = TOL_NM
 
@@ -353,11 +365,9 @@ class ValidityData:
         circles, boxes, floors, others = pack_obstacles(problem.obstacles)
         consts = (k, np.ascontiguousarray(problem.tau_max, dtype=float), lengths, circles, boxes, floors,
                   float(problem.link_radius_m))
-        evaluate: Callable = stock_margins
-        if others:
-            evaluate = _python_margins(problem)
+        certify = python_certifier(_python_margins(problem)) if others else None
         return cls(consts, np.abs(k), lengths, np.ascontiguousarray(problem.q_min, dtype=float),
-                   np.ascontiguousarray(problem.q_max, dtype=float), others, not others, evaluate)
+                   np.ascontiguousarray(problem.q_max, dtype=float), others, not others, certify)
 
     def clearances(self, Q: np.ndarray, depth: bool) -> np.ndarray:
         """Link clearances (m, n), m, of Q (m, n), stock obstacles only (inf without any)."""
@@ -370,16 +380,15 @@ class ValidityData:
         QB = np.ascontiguousarray(QB, dtype=float)
         verdict = np.empty(QA.shape[0], dtype=np.int8)
         witness = np.empty(QA.shape[0])
-        rows = motion_rows if self.compiled else motion_rows_py
-        if not self.compiled:  # the uncompiled source, calling a Python evaluate
+        if not self.compiled:  # the same code in Python, with the problem's own functions
+            w = np.empty(1)
             for r in range(QA.shape[0]):
-                w = np.empty(1)
-                verdict[r] = certify_motion_py(self.evaluate, self.consts, self.kabs, self.lengths, self.lo,
-                                               self.hi, QA[r], QB[r], self.tol_m, self.tol_nm, w)
+                verdict[r] = self.certify(self.consts, self.kabs, self.lengths, self.lo, self.hi, QA[r], QB[r],
+                                          self.tol_m, self.tol_nm, w)
                 witness[r] = w[0]
             return verdict, witness
-        rows(self.evaluate, self.consts, self.kabs, self.lengths, self.lo, self.hi, QA, QB, self.tol_m,
-             self.tol_nm, verdict, witness)
+        motion_rows(self.consts, self.kabs, self.lengths, self.lo, self.hi, QA, QB, self.tol_m, self.tol_nm,
+                    verdict, witness)
         return verdict, witness
 
 
@@ -438,12 +447,12 @@ def warmup() -> None:
     for c in (consts, consts_free):
         Q = np.zeros((2, n))
         clearance_rows(c, Q, True, np.empty((2, n)))
-        motion_rows(stock_margins, c, np.ones(n), np.ones(n), -np.ones(n), np.ones(n), Q, Q + 0.1, TOL_M, TOL_NM,
+        motion_rows(c, np.ones(n), np.ones(n), -np.ones(n), np.ones(n), Q, Q + 0.1, TOL_M, TOL_NM,
                     np.empty(2, np.int8), np.empty(2))
 
 
 @njit(cache=True)
-def sampled_motion_tuple_reference(evaluate, c, lo, hi, resolution, q):  # pragma: no cover - compiled
+def sampled_motion_tuple_reference(c, lo, hi, resolution, q):  # pragma: no cover - compiled
     """REFERENCE ONLY, NOT A VALIDITY CHECK: :func:`sampled_motion_valid_reference` for one motion given
     as OMPL's callbacks give it (a tuple of 2n floats), compiled, so that ``liftbench perf`` can time
     RRT* with the old sampled check against the certified one on equal terms."""
@@ -462,6 +471,6 @@ def sampled_motion_tuple_reference(evaluate, c, lo, hi, resolution, q):  # pragm
             x[j] = q[n + j] if s == steps else q[j] + t * (q[n + j] - q[j])
         if not in_bounds_nb(lo, hi, x):
             return False
-        if not evaluate(c, x, pos, tm, cm):
+        if not stock_margins(c, x, pos, tm, cm):
             return False
     return True

@@ -76,14 +76,13 @@ class ProblemKernels:
             self._motion = self._slow_motion
             self._state = self._slow_state
             return
-        self._state_args = (data.evaluate, data.consts, data.lo, data.hi)
+        self._state_args = (data.consts, data.lo, data.hi)
         self._state = entry_point(state_tuple, *self._state_args, (0.0,) * n)
         if motion_check == "certified":
-            self._motion_args = (data.evaluate, data.consts, data.kabs, data.lengths, data.lo, data.hi,
-                                 data.tol_m, data.tol_nm)
+            self._motion_args = (data.consts, data.kabs, data.lengths, data.lo, data.hi, data.tol_m, data.tol_nm)
             self._motion = entry_point(motion_tuple, *self._motion_args, q2)
         else:
-            self._motion_args = (data.evaluate, data.consts, data.lo, data.hi, self.resolution)
+            self._motion_args = (data.consts, data.lo, data.hi, self.resolution)
             self._motion = entry_point(sampled_motion_tuple_reference, *self._motion_args, q2)
 
     def _slow_motion(self, q: tuple[float, ...]) -> bool:
