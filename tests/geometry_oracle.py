@@ -45,8 +45,10 @@ def joint_points(problem, q: np.ndarray) -> np.ndarray:
 
 def clearances(problem, q: np.ndarray) -> np.ndarray:
     """Smallest clearance of any thickened link to any obstacle, (m,), m (inf without obstacles)."""
-    pts = joint_points(problem, q)
     out = np.full(len(q), np.inf)
+    if not problem.obstacles:
+        return out
+    pts = joint_points(problem, q)
     r = problem.link_radius_m
     for i in range(problem.n):
         segs = shapely.linestrings(np.stack([pts[:, i], pts[:, i + 1]], axis=1))
@@ -98,3 +100,29 @@ def motion_report(problem, qa: np.ndarray, qb: np.ndarray) -> dict[str, np.ndarr
     marg = np.full(m, np.inf)
     np.minimum.at(marg, idx, torque_margins(problem, pts))
     return {"valid": all_ok, "clearance": clear, "torque_margin": marg}
+
+
+def check_motions(problem, qa, qb):
+    """Assert what the certified check promises, against this oracle; returns (verdicts, oracle report).
+
+    Soundness: every certified motion is valid at every oracle sample, every witness is invalid.
+    Completeness: a motion valid at every sample is rejected only with a witness (a cut between two
+    samples) or below the tolerance, where the oracle's samples come close to a contact or limit.
+    """
+    from planners.problem.motion import BELOW_TOLERANCE, INVALID, VALID
+
+    verdict, s = problem.motion_verdicts(qa, qb)
+    rep = motion_report(problem, qa, qb)
+    cert = verdict == VALID
+    assert np.all(rep["valid"][cert]), f"{np.sum(~rep['valid'][cert])} certified motions are invalid"
+    witness = qa + s[:, None] * (qb - qa)
+    bad = verdict == INVALID
+    assert not np.any(valid(problem, witness[bad])), "a witness is valid under the oracle"
+    missed = ~cert & rep["valid"]  # rejected although every oracle sample is valid
+    for k in np.flatnonzero(missed):
+        if verdict[k] == INVALID:
+            continue  # the witness (checked above) lies between two oracle samples
+        assert verdict[k] == BELOW_TOLERANCE
+        # the oracle's own samples come within a sample spacing of the contact or the limit
+        assert rep["clearance"][k] < 1e-3 or rep["torque_margin"][k] < 1e-2, k
+    return verdict, rep

@@ -9,6 +9,7 @@ import subprocess
 import sys
 from dataclasses import dataclass
 
+import geometry_oracle as oracle
 import numpy as np
 import pytest
 from scipy.sparse import csr_matrix
@@ -161,6 +162,36 @@ def arm_rate_second_derivative_bound(problem: Problem) -> float:
     return float(np.sum(2 * problem.torque_weight**2 * (T1**2 + T0 * T2)))
 
 
+def assert_lattice_edges_match_oracle(problem: Problem, lat, count: int, seed: int = 0) -> None:
+    """The lattice's edges against the independent oracle (tests/geometry_oracle.py, 0.01 deg samples).
+
+    The ``count`` present edges whose ends are nearest an obstacle or a torque limit are valid at
+    every oracle sample; ``count`` random absent edges between valid nodes are rejected by the
+    certified check too, each with an oracle-confirmed witness or below its tolerance.
+    """
+    rng = np.random.default_rng(seed)
+    v = rng.choice(np.flatnonzero(lat.valid), size=min(20 * count, int(lat.valid.sum())), replace=False)
+    d = rng.integers(0, len(lat.steps), v.size)
+    c = lat.coords(v) + lat.steps[d]
+    inside = np.all((c >= 0) & (c < np.array(lat.shape)), axis=1)
+    v, d, c = v[inside], d[inside], c[inside]
+    u = lat.index(c)
+    keep = lat.valid[u] == 1
+    v, d, u = v[keep], d[keep], u[keep]
+    present = ((lat.edge_bits[v, d >> 3] >> (d & 7).astype(np.uint8)) & 1).astype(bool)
+    qa, qb = lat.config(v), lat.config(u)
+    margin = np.min(problem.tau_max - np.abs(problem.arm.static_torques(qa)), axis=1) / np.max(problem.tau_max)
+    if problem.obstacles:
+        margin = np.minimum(margin, problem.clearance(qa))
+    near = np.flatnonzero(present)[np.argsort(margin[present])[:count]]
+    assert near.size == count
+    assert np.all(oracle.motion_report(problem, qa[near], qb[near])["valid"])
+    absent = np.flatnonzero(~present)[:count]
+    if absent.size:
+        verdict, _ = oracle.check_motions(problem, qa[absent], qb[absent])
+        assert not np.any(verdict == 1)  # the lattice left out no edge the certified check accepts
+
+
 def one_piece_cost(problem: Problem, w: np.ndarray) -> float:
     c = problem.static_cost_rate(w)
     return float(np.sum(0.5 * (c[:-1] + c[1:]) * np.linalg.norm(np.diff(w, axis=0), axis=1)))
@@ -209,6 +240,8 @@ def test_shipped_scenarios_equal_scipy_on_dense_edges(name, res_deg):
     assert fast.edge_check == "lipschitz"
     np.testing.assert_array_equal(fast.valid, dense.valid)
     np.testing.assert_array_equal(fast.edge_bits, dense.edge_bits)
+    if problem.n == 3:  # the oracle's torques are ERRATA's 3-link closed form
+        assert_lattice_edges_match_oracle(problem, fast, 25 if problem.obstacles else 100)
     ref = explicit_reference(problem, delta)
     d = get_planner("dijkstra", resolution_deg=res_deg).plan(problem)
     a = get_planner("astar", resolution_deg=res_deg).plan(problem)
@@ -226,13 +259,14 @@ def test_shipped_scenarios_equal_scipy_on_dense_edges(name, res_deg):
 
 @pytest.mark.parametrize("name,res", [("heavy-lift", 9.0), pytest.param("shelf", 15.0, marks=pytest.mark.slow)])
 def test_lipschitz_edges_equal_dense_with_torque_limits_active(name, res):
-    """Finer lattices, where many edges need the dense fallback (torque limits, the shelf's board)."""
-    if True:
-        problem = load_scenario(name)
-        fast = build_lattice(problem, float(np.deg2rad(res)))
-        assert fast.stats["edges_dense_checked"] > 0  # the fallback was exercised
-        dense = build_lattice(problem, float(np.deg2rad(res)), edge_check="dense")
-        np.testing.assert_array_equal(fast.edge_bits, dense.edge_bits)
+    """Finer lattices, where many edges need the certified check's subdivision (torque limits, the shelf's
+    board): the same edges as checking every edge with it, and none the oracle rejects."""
+    problem = load_scenario(name)
+    fast = build_lattice(problem, float(np.deg2rad(res)))
+    assert fast.stats["edges_dense_checked"] > 0  # the fallback was exercised
+    dense = build_lattice(problem, float(np.deg2rad(res)), edge_check="dense")
+    np.testing.assert_array_equal(fast.edge_bits, dense.edge_bits)
+    assert_lattice_edges_match_oracle(problem, fast, 400 if name == "heavy-lift" else 150)
 
 
 def test_region_evaluation_equals_full_build():

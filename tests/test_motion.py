@@ -52,31 +52,12 @@ def near_motions(problem, rng, count: int, near, max_deg: float):
     return q, np.clip(q + length * d, problem.q_min, problem.q_max)
 
 
-def check_against_oracle(problem, qa, qb):
-    """The soundness and completeness assertions of the module docstring; returns the verdicts."""
-    verdict, s = problem.motion_verdicts(qa, qb)
-    rep = oracle.motion_report(problem, qa, qb)
-    cert = verdict == VALID
-    assert np.all(rep["valid"][cert]), f"{np.sum(~rep['valid'][cert])} certified motions are invalid"
-    witness = qa + s[:, None] * (qb - qa)
-    bad = verdict == INVALID
-    assert not np.any(oracle.valid(problem, witness[bad])), "a witness is valid under the oracle"
-    missed = ~cert & rep["valid"]  # rejected although every oracle sample is valid
-    for k in np.flatnonzero(missed):
-        if verdict[k] == INVALID:
-            continue  # the witness (checked above) lies between two oracle samples
-        assert verdict[k] == BELOW_TOLERANCE
-        # the oracle's own samples come within a sample spacing of the contact or the limit
-        assert rep["clearance"][k] < 1e-3 or rep["torque_margin"][k] < 1e-2, k
-    return verdict, rep
-
-
 @pytest.mark.parametrize("radius", [0.0, 0.02])
 def test_certified_motions_near_boards_and_corners_are_valid(radius):
     problem = board_problem(radius)
     rng = np.random.default_rng(int(radius * 1000) + 1)
     qa, qb = near_motions(problem, rng, 1500, lambda q: problem.clearance(q) < 0.03, 1.0)
-    verdict, rep = check_against_oracle(problem, qa, qb)
+    verdict, rep = oracle.check_motions(problem, qa, qb)
     # both outcomes are exercised: motions certified, and motions from a valid start that collide
     assert 0.3 < np.mean(verdict == VALID) < 0.98
     assert np.sum((verdict == INVALID) & ~rep["valid"]) > 20
@@ -86,7 +67,7 @@ def test_certified_motions_near_torque_limits_are_valid():
     problem = torque_problem()
     rng = np.random.default_rng(5)
     qa, qb = near_motions(problem, rng, 1500, lambda q: np.abs(oracle.torque_margins(problem, q) - 1.0) < 1.0, 2.0)
-    verdict, rep = check_against_oracle(problem, qa, qb)
+    verdict, rep = oracle.check_motions(problem, qa, qb)
     assert 0.3 < np.mean(verdict == VALID) < 0.98
     assert np.sum((verdict == INVALID) & ~rep["valid"]) > 20
 
@@ -99,7 +80,7 @@ def test_longer_motions_against_the_oracle(which):
     near = ((lambda q: problem.clearance(q) < 0.08) if which == "boards"
             else (lambda q: np.abs(oracle.torque_margins(problem, q) - 2.5) < 2.5))
     qa, qb = near_motions(problem, rng, 3000, near, 8.0)
-    verdict, _ = check_against_oracle(problem, qa, qb)
+    verdict, _ = oracle.check_motions(problem, qa, qb)
     assert 0.1 < np.mean(verdict == VALID) < 0.98
 
 
