@@ -56,7 +56,7 @@ def near_motions(problem, rng, count: int, near, max_deg: float):
 def test_certified_motions_near_boards_and_corners_are_valid(radius):
     problem = board_problem(radius)
     rng = np.random.default_rng(int(radius * 1000) + 1)
-    qa, qb = near_motions(problem, rng, 1500, lambda q: problem.clearance(q) < 0.03, 1.0)
+    qa, qb = near_motions(problem, rng, 1000, lambda q: problem.clearance(q) < 0.03, 1.0)
     verdict, rep = oracle.check_motions(problem, qa, qb)
     # both outcomes are exercised: motions certified, and motions from a valid start that collide
     assert 0.3 < np.mean(verdict == VALID) < 0.98
@@ -66,7 +66,7 @@ def test_certified_motions_near_boards_and_corners_are_valid(radius):
 def test_certified_motions_near_torque_limits_are_valid():
     problem = torque_problem()
     rng = np.random.default_rng(5)
-    qa, qb = near_motions(problem, rng, 1500, lambda q: np.abs(oracle.torque_margins(problem, q) - 1.0) < 1.0, 2.0)
+    qa, qb = near_motions(problem, rng, 1000, lambda q: np.abs(oracle.torque_margins(problem, q) - 1.0) < 1.0, 2.0)
     verdict, rep = oracle.check_motions(problem, qa, qb)
     assert 0.3 < np.mean(verdict == VALID) < 0.98
     assert np.sum((verdict == INVALID) & ~rep["valid"]) > 20

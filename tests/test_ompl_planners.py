@@ -7,6 +7,7 @@ import subprocess
 import sys
 import textwrap
 
+import geometry_oracle as oracle
 import numpy as np
 import pytest
 
@@ -209,12 +210,25 @@ def test_other_ompl_planners_run(thesis, name):
     assert plan.stats["ompl_planner"] == OMPL_PLANNERS[name].ompl_class
 
 
+def oracle_path_valid(problem, waypoints) -> bool:
+    """Every segment valid at every 0.01 deg sample of the independent oracle (shapely, ERRATA torques)."""
+    return bool(np.all(oracle.motion_report(problem, waypoints[:-1], waypoints[1:])["valid"]))
+
+
 def test_obstacles_rrtconnect_shelf():
     problem = load_scenario("shelf")
     plan = get_planner("rrtconnect").plan(problem, Budget(time_limit_s=20.0, seed=0))
     check_solution(problem, plan)
-    # the straight path is blocked: the planner went around
-    assert not problem.path_valid(np.stack([problem.start, problem.goal]))
+    # the plan goes around the board: the oracle finds every segment of it clear, and the tip,
+    # which starts below the board and ends above it, passes the board's height beside it
+    assert oracle_path_valid(problem, plan.waypoints)
+    board, r = problem.obstacles[0], problem.link_radius_m
+    dense, _ = oracle.motion_samples(plan.waypoints[:-1], plan.waypoints[1:], np.deg2rad(0.05))
+    tip = oracle.joint_points(problem, dense)[:, -1]
+    assert tip[0, 1] < board.min_m[1] and tip[-1, 1] > board.max_m[1]
+    level = (tip[:, 1] > board.min_m[1] - r) & (tip[:, 1] < board.max_m[1] + r)
+    assert np.any(level)
+    assert np.all((tip[level, 0] < board.min_m[0] - r) | (tip[level, 0] > board.max_m[0] + r))
 
 
 def test_ompl_motion_validator_option(thesis):
@@ -324,3 +338,27 @@ def test_iteration_rates(two_link):
         assert r[objective]["iterations_per_s"] > 0 and r[objective]["status"] == "exact"
     assert r["static"]["calls_per_iteration"] > 1
     assert r["ratio_static_to_length"] > 0
+
+
+def test_an_exact_shelf_plan_is_valid_under_the_oracle():
+    """rrtstar's exact plan on shelf (seed 0; 20 seeds of both planners: the slow test below) is valid at
+    every 0.01 deg sample of the oracle."""
+    _exact_plans_valid("rrtstar", range(1))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["rrtstar", "informed_rrtstar"])
+def test_exact_shelf_plans_over_20_seeds_are_valid_under_the_oracle(name):
+    _exact_plans_valid(name, range(20))
+
+
+def _exact_plans_valid(name, seeds):
+    problem = load_scenario("shelf")
+    exact = 0
+    for seed in seeds:
+        plan = get_planner(name).plan(problem, Budget(time_limit_s=60.0, seed=seed, max_iterations=2000))
+        assert plan.status in (PlanStatus.EXACT, PlanStatus.TIMEOUT), plan.message
+        if plan.status is PlanStatus.EXACT:
+            exact += 1
+            assert oracle_path_valid(problem, plan.waypoints), seed
+    assert exact >= max(1, len(seeds) // 2)  # the test is about exact plans: most seeds give one
