@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import geometry_oracle as oracle
 import numpy as np
 import pytest
 from scipy.integrate import quad
@@ -73,6 +74,9 @@ def test_motion_valid_catches_thin_obstacle_between_valid_ends():
     assert p.is_valid(qa) and p.is_valid(qb)
     assert not p.motion_valid(qa, qb)
     assert p.motion_valid(qa, np.deg2rad([-10, 0, 0]))
+    # the independent oracle (shapely at 0.01 deg) agrees on both
+    rep = oracle.motion_report(p, np.stack([qa, qa]), np.stack([qb, np.deg2rad([-10, 0, 0])]))
+    assert rep["valid"].tolist() == [False, True]
 
 
 def test_path_static_cost_converges_to_exact_and_quadrature():

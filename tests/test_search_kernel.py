@@ -214,3 +214,37 @@ def test_weighted_without_reopening_keeps_the_bound(seed):
         res = search(g, start, goal, heuristic=h, weight=w, reopen=False)
         assert res.found and res.reopened == 0
         assert opt - 1e-9 <= res.cost <= w * opt + 1e-9
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_several_starts_and_goals_equal_scipy_with_virtual_nodes(seed):
+    """Start and goal connectors: a virtual source and goal, as scipy sees them (two extra nodes)."""
+    rng = np.random.default_rng(300 + seed)
+    g = random_graph(rng, (8, 9, 7), blocked=0.15)
+    N = g.n_nodes
+    starts = rng.choice(N, 5, replace=False)
+    goals = rng.choice(N, 4, replace=False)
+    sc, gc = rng.uniform(0, 20, 5), rng.uniform(0, 20, 4)
+    A = explicit_csr(g).tolil()
+    A.resize((N + 2, N + 2))
+    for v, c in zip(starts, sc, strict=True):
+        A[N, v] = c
+    for v, c in zip(goals, gc, strict=True):
+        A[v, N + 1] = c
+    ref = sp_dijkstra(A.tocsr(), directed=True, indices=N)[N + 1]
+    h = sp_dijkstra(A.tocsr().T, directed=True, indices=N + 1)[:N]  # exact cost-to-go: admissible
+    for kw in ({}, {"heuristic": np.where(np.isfinite(h), h, np.inf)}):
+        res = search(g, starts, goals, start_cost=sc, goal_cost=gc, **kw)
+        if not np.isfinite(ref):
+            assert res.status == "unreachable" and res.goal_node == -1
+            continue
+        assert res.found and res.goal_node in goals and res.path[0] in starts and res.path[-1] == res.goal_node
+        total = res.cost + gc[list(goals).index(res.goal_node)]
+        assert total == pytest.approx(ref, rel=1e-12)
+        # the path's own cost: its start connector plus its edges
+        edges = sum(explicit_csr(g)[a, b] for a, b in zip(res.path[:-1], res.path[1:], strict=True))
+        assert res.cost == pytest.approx(sc[list(starts).index(res.path[0])] + edges, rel=1e-12)
+    # one start and one goal given as sequences: the single-goal search's answer
+    one = search(g, [int(starts[0])], [int(goals[0])], start_cost=[0.0], goal_cost=[0.0])
+    single = search(g, int(starts[0]), int(goals[0]))
+    assert one.status == single.status and (not single.found or one.cost == pytest.approx(single.cost, rel=1e-12))
