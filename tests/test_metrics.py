@@ -48,7 +48,9 @@ def test_keys_are_exactly_metrics_and_types():
     out = evaluate(one_link(), line_plan())
     assert list(out) == list(METRICS)
     for name, (dtype, _, _) in METRICS.items():
-        if dtype == "str":
+        if name == "invalid_reason":
+            assert out[name] == ""  # the path is valid
+        elif dtype == "str":
             assert len(json.loads(out[name])) == 1
         elif dtype == "boolean":
             assert isinstance(out[name], bool)
@@ -67,6 +69,18 @@ def test_failed_plan_gives_nans_not_an_error(status):
     assert json.loads(out["peak_static_torque_Nm"]) == [None, None, None]
     # a failed plan that still carries waypoints is not scored either
     assert evaluate(pb, Plan(PlanStatus.FAILED, "x", np.stack([pb.start, pb.goal])))["valid"] is False
+
+
+def test_an_invalid_path_is_not_valid_and_says_where():
+    pb = load_scenario("shelf")
+    straight = np.stack([pb.start, pb.goal])  # through the board
+    out = evaluate(pb, Plan(PlanStatus.EXACT, "x", straight), toppra=False)
+    assert out["valid"] is False
+    assert out["invalid_reason"].startswith("segment 1 of 1: link ")
+    assert "touches obstacle 1 (box), depth" in out["invalid_reason"] and "deg" in out["invalid_reason"]
+    heavy = load_scenario("heavy-lift")  # its straight path breaks the torque limits
+    out = evaluate(heavy, Plan(PlanStatus.EXACT, "x", np.stack([heavy.start, heavy.goal])), toppra=False)
+    assert out["valid"] is False and "over its limit" in out["invalid_reason"] and "N·m" in out["invalid_reason"]
 
 
 def test_one_link_static_cost_and_geometry_closed_form():
