@@ -23,6 +23,11 @@ def test_perf_grid_quick_json(tmp_path):
     data = json.loads(proc.stdout)
     all_rows = data["rows"]
     rows = [r for r in all_rows if r["section"] == "grid"]
+    check = [r for r in rows if r["case"].endswith(":lattice-check")]
+    rows = [r for r in rows if r not in check]
+    # the lattice build with the certified check against the old sampled one, on shelf
+    assert {r["implementation"] for r in check} == {"lattice-certified", "lattice-sampled-reference"}
+    assert all(r["case"] == "shelf@10deg:lattice-check" and r["ratio_certified_to_sampled"] > 0 for r in check)
     impl = {r["implementation"]: r for r in rows}
     assert {"liftbench-dijkstra", "scipy-shared", "scipy-dense", "networkx", "liftbench-astar",
             "liftbench-modified_dijkstra"} <= set(impl)
@@ -36,7 +41,7 @@ def test_perf_grid_quick_json(tmp_path):
     assert impl["scipy-shared"]["relaxations_per_s"] > 0
     # the grid's targets are listed, not judged: they need the 2 and 5 deg lattices
     targets = [r for r in all_rows if r["section"] == "targets"]
-    assert len(targets) == 6 and all(t["met"] is None for t in targets)
+    assert len(targets) == 7 and all(t["met"] is None for t in targets)
     assert {r["section"] for r in all_rows} == {"grid", "targets"}
     # the scaling plot next to the CSV
     assert data["plot"] == str(tmp_path / "perf_scaling.png")
@@ -140,6 +145,12 @@ def test_targets_are_judged_on_the_rows():
         {"section": "dynamics", "case": "static_torques", "size": 10**6, "ratio": 19.0},
         {"section": "rrt", "case": "ompl-defaults:equal-time", "objective": "static", "ratio_vs_length": 0.6},
         {"section": "suite", "case": "x", "status": "ok", "wall_time_s": 250.0, "runs": 3},
+        {"section": "grid", "case": "shelf@2deg:lattice-check", "implementation": "lattice-certified",
+         "ratio_certified_to_sampled": 1.1, "build_time_s": 5.0},
+        {"section": "rrt", "case": "shelf:motion-check", "objective": "static", "motion_check": "certified",
+         "ratio_certified_to_sampled": 0.7},
+        {"section": "rrt", "case": "thesis-lift:motion-check", "objective": "static", "motion_check": "certified",
+         "ratio_certified_to_sampled": 1.2},
     ]
     t = {r["case"]: r for r in targets.perf_targets(rows)}
     assert all(r["section"] == "targets" for r in t.values())
@@ -154,6 +165,9 @@ def test_targets_are_judged_on_the_rows():
     assert t["RRT* torque / path-length iterations/s (ompl-defaults, equal-time)"]["met"] is True
     assert t["RRT* torque / path-length iterations/s (k_nearest=False, equal-time)"]["met"] is None
     assert t["default suite wall time, --jobs 2 (s)"]["met"] is True
+    assert t["lattice build @2deg on shelf: certified / sampled check time"]["met"] is True
+    assert t["RRT* iterations/s, certified / sampled motion check (shelf)"]["met"] is False
+    assert t["RRT* iterations/s, certified / sampled motion check (thesis-lift)"]["met"] is True
     text = targets.format_targets(list(t.values()))
     assert "MISSED" in text and "not measured" in text
     # targets only for the sections that ran
@@ -194,6 +208,11 @@ def test_perf_rrt_quick():
     for config in ("ompl-defaults", "k_nearest=False"):
         assert {(f"{config}:equal-time", o) for o in ("length", "python_length", "static")} <= cases
         assert {(f"{config}:equal-iterations", o) for o in ("length", "static")} <= cases
+    checks = [r for r in rows if r["case"].endswith(":motion-check")]
+    assert {(r["case"], r["motion_check"]) for r in checks} == {
+        (f"{s}:motion-check", c) for s in ("shelf", "thesis-lift") for c in ("certified", "sampled_reference")}
+    assert all(r["iterations_per_s"] > 0 and r["ratio_certified_to_sampled"] > 0 for r in checks)
+    rows = [r for r in rows if r not in checks]
     for r in rows:
         if r["case"].endswith("equal-iterations"):
             assert r["iterations"] == 200  # stopped on the iteration cap
@@ -206,7 +225,7 @@ def test_perf_rrt_quick():
     calls = {r["objective"]: r for r in rows if r["case"] == "motion-cost-call"}
     assert {"length", "python_constant", "static"} <= set(calls)
     assert calls["length"]["slowdown_vs_cpp_length"] == pytest.approx(1.0)
-    assert "ratio" in format_rrt(rows)
+    assert "ratio" in format_rrt(rows) and "certified / sampled" in format_rrt(rows + checks)
 
 
 def test_perf_toppra_quick():
