@@ -160,9 +160,16 @@ def test_lattice_search_picture(tmp_path):
     assert d.result.found and a.result.found
     assert d.result.expanded == d.plan.stats["expanded"]
     assert a.result.cost == pytest.approx(d.result.cost, rel=1e-9)
-    # A* touches no more of the lattice than Dijkstra; cost-to-come is 0 nowhere but near the start
+    # A* touches no more of the lattice than Dijkstra; cost-to-come is smallest at a start connector's
+    # node, and the path begins at one, with its connector's cost
     assert np.isfinite(a.result.g).sum() <= np.isfinite(d.result.g).sum()
-    assert d.result.g[d.result.path[0]] == pytest.approx(d.result.g.min())
+    from planners.grid.grid_planners import _connect
+
+    ends = _connect(problem, d.lattice, None)
+    g = d.result.g
+    assert g.min() == pytest.approx(g[ends.starts].min()) and np.all(g[ends.starts] <= ends.start_costs + 1e-12)
+    k = list(ends.starts).index(d.result.path[0])
+    assert g[d.result.path[0]] == pytest.approx(ends.start_costs[k])
     p = search_plots.plot_lattice_search(
         problem, tmp_path / "lattice.png", resolution_deg=15.0, planners=("dijkstra", "astar"), slices=3
     )

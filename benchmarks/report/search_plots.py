@@ -65,9 +65,11 @@ def lattice_search(
         lattices.append(lat)
         return lat
 
-    def run(graph: Any, start: int, goal: int, *a: Any, **kw: Any) -> Any:
+    def run(graph: Any, start: Any, goal: Any, *a: Any, **kw: Any) -> Any:
         res = real_search(graph, start, goal, *a, **kw)
-        searches.append((graph, int(goal), res))
+        # a goal search: goal nodes with connector costs, or one goal node (-1: an exhaustive search)
+        has_goal = kw.get("goal_cost") is not None or int(np.ravel(goal)[0]) >= 0
+        searches.append((graph, 1 if has_goal else -1, res))
         return res
 
     gp.build_lattice, gp.search = build, run
