@@ -237,6 +237,7 @@ def _load_builtin() -> None:
 # (module, planner names it registers, install hint when its import fails)
 _BUILTIN_MODULES: list[tuple[str, tuple[str, ...], str]] = [
     ("planners.grid.grid_planners", ("dijkstra", "astar", "modified_dijkstra"), "pip install numba"),
+    ("planners.grid.fast_marching", ("fast_marching",), "pip install scikit-fmm"),
     ("planners.sampling.ompl_planners", ("rrtstar", "rrtconnect", "informed_rrtstar"), "pip install ompl"),
     ("planners.optimisation.collocation", ("collocation",), "pip install casadi"),
 ]

@@ -32,6 +32,7 @@ import numpy as np
 from planners.base import Budget, Plan, Planner, PlannerOptions, PlanStatus, register_planner
 from planners.grid.lattice import (
     CONNECTIVITIES,
+    NODE_CHUNK,
     Lattice,
     LatticeTimeout,
     abstract_bits,
@@ -54,7 +55,9 @@ class GridOptions(PlannerOptions):
 
     Attributes:
         resolution_deg: lattice spacing on every joint, degrees (> 0).
-        connectivity: "full" (all 3^n - 1 neighbours, 26 in 3-D) or "axis" (the 2n axis neighbours).
+        connectivity: "full" (all 3^n - 1 neighbours, 26 in 3-D, trapezoid edge costs), "axis" (the 2n
+            axis neighbours) or "extended" (every primitive step in {-2..2}^n, 98 in 3-D, with the exact
+            closed-form edge cost; see :func:`planners.grid.lattice.direction_steps`).
     """
 
     resolution_deg: float = 5.0
@@ -140,11 +143,6 @@ class _Ends:
     goal_cost: float
 
 
-def _trapezoid(problem: Problem, qa: np.ndarray, qb: np.ndarray) -> float:
-    c = problem.static_cost_rate(np.stack([qa, qb]))
-    return float(0.5 * (c[0] + c[1]) * np.linalg.norm(qb - qa))
-
-
 def _connect(problem: Problem, lat: Lattice, deadline: float | None) -> _Ends:
     """Nearest valid lattice nodes of start and goal, with checked straight connectors."""
     out = []
@@ -161,7 +159,7 @@ def _connect(problem: Problem, lat: Lattice, deadline: float | None) -> _Ends:
                 f"{np.round(np.rad2deg(qn), 3).tolist()} deg is not a valid motion"
                 + _segment_reason(problem, q, qn),
             )
-        out.append((node, _trapezoid(problem, q, qn)))
+        out.append((node, float(lat.segment_cost(q, qn))))
     return _Ends(out[0][0], out[1][0], out[0][1], out[1][1])
 
 
@@ -306,6 +304,9 @@ def block_abstraction(lat: Lattice, block: tuple[int, ...]) -> tuple[StrideGraph
     if np.any(blk < 1):
         raise ValueError(f"block sizes must be >= 1, got {block}")
     ashape = tuple(int(x) for x in -(-shape // blk))
+    exact = lat.edge_cost == "exact"
+    if exact:
+        return _projection_of_exact(lat, blk, ashape)
     # abstract node rate: min over each block (padded with inf)
     rv = np.where(lat.valid == 1, lat.rate, np.inf).reshape(lat.shape)
     pad = [(0, int(a * b - m)) for a, b, m in zip(ashape, blk, shape, strict=True)]
@@ -341,6 +342,71 @@ def block_abstraction(lat: Lattice, block: tuple[int, ...]) -> tuple[StrideGraph
                       tmap, abits)
     astrides = np.array([int(np.prod(ashape[i + 1:])) for i in range(lat.n)], dtype=np.int64)
     # abstract nodes near the upper border may have neighbours outside: never set (no fine edge leads there)
+    graph = StrideGraph(np.where(np.isfinite(arate), arate, 0.0), abits, asteps @ astrides,
+                        np.linalg.norm(asteps, axis=1) * lat.resolution_rad)
+    return graph, ashape
+
+
+def lower_rates(lat: Lattice) -> np.ndarray:
+    """l(v) <= c(q) for every q with |q_a - q_v,a| <= delta on every axis; (N,), inf at invalid nodes.
+
+    Such a box holds the first half of every edge of the extended stencil (|step_a| <= 2) out of
+    v, so an edge's exact cost is at least 0.5 (l(v) + l(u)) times its length. In the box,
+    |phi_j - phi_j(v)| <= (j + 1) delta, so |tau_i(q) - tau_i(v)| <= R_i = delta sum_{j >= i} |k_j| (j + 1)
+    (tau_i = sum_{j >= i} k_j cos phi_j) and c(q) >= sum_i w_i^2 max(0, |tau_i(v)| - R_i)^2 + length weight;
+    scaled by 1 - 1e-9 so that rounding cannot make it exceed the closed form.
+    """
+    p = lat.problem
+    k = np.abs(np.asarray(p.arm.gravity_coefficients(), float))
+    n = lat.n
+    R = np.array([lat.resolution_rad * sum(k[j] * (j + 1) for j in range(i, n)) for i in range(n)]) * (1 + 1e-9)
+    out = np.full(lat.n_nodes, np.inf)
+    w2 = np.asarray(p.torque_weight, float) ** 2
+    for a in range(0, lat.n_nodes, NODE_CHUNK):
+        idx = np.arange(a, min(a + NODE_CHUNK, lat.n_nodes))
+        ok = lat.valid[idx] == 1
+        if not ok.any():
+            continue
+        tau = p.arm.static_torques(lat.config(idx[ok]))
+        m = np.maximum(np.abs(tau) - R, 0.0)
+        out[idx[ok]] = (np.sum(w2 * m * m, axis=-1) + p.length_weight) * (1 - 1e-9)
+    return out
+
+
+def _projection_of_exact(lat: Lattice, blk: np.ndarray, ashape: tuple[int, ...]) -> tuple[StrideGraph, tuple]:
+    """:func:`block_abstraction` of a lattice with exact edge costs (projections only).
+
+    Abstract rates are the minimum of :func:`lower_rates` over each block, the abstract steps
+    every non-zero step in {-2..2}^n (a projected primitive step such as (2, 2, 1) -> (2, 2, 0)
+    need not be primitive), costed by the trapezoid: at most every fine edge's exact cost.
+    """
+    shape = np.asarray(lat.shape, dtype=np.int64)
+    dropped = blk == shape
+    if not np.all(dropped | (blk == 1)):
+        raise ValueError("a lattice with exact edge costs supports projection blocks only")
+    n = lat.n
+    lr = lower_rates(lat).reshape(lat.shape)
+    axes = tuple(int(a) for a in np.flatnonzero(dropped & (shape > 1)))
+    arate = (lr.min(axis=axes, keepdims=True) if axes else lr).reshape(-1)
+    asteps = np.array(list(np.ndindex(*(5,) * n)), dtype=np.int64).reshape(-1, n) - 2
+    asteps = asteps[np.any(asteps != 0, axis=1)]
+    tmap = np.full(5 ** n, -1, dtype=np.int64)
+    pw = 5 ** np.arange(n - 1, -1, -1)
+    tmap[(asteps + 2) @ pw] = np.arange(len(asteps))
+    abits = np.zeros((arate.size, (len(asteps) + 7) // 8), np.uint8)
+    fb = lat.edge_bits.reshape(*lat.shape, -1)
+    if axes:
+        fb = np.bitwise_or.reduce(fb, axis=axes, keepdims=True)
+    fb = fb.reshape(arate.size, -1)
+    ps = np.where(dropped, 0, lat.steps)
+    pcode = (ps + 2) @ pw
+    for d in range(len(lat.steps)):
+        if not np.any(ps[d]):
+            continue
+        e = tmap[pcode[d]]
+        on = (fb[:, d >> 3] >> np.uint8(d & 7)) & np.uint8(1)
+        abits[:, e >> 3] |= on << np.uint8(e & 7)
+    astrides = np.array([int(np.prod(ashape[i + 1:])) for i in range(n)], dtype=np.int64)
     graph = StrideGraph(np.where(np.isfinite(arate), arate, 0.0), abits, asteps @ astrides,
                         np.linalg.norm(asteps, axis=1) * lat.resolution_rad)
     return graph, ashape

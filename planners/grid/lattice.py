@@ -1,10 +1,11 @@
-"""The joint lattice: nodes q_lo + k * delta on every axis, edges to the 3^n - 1 (or 2n) neighbours.
+"""The joint lattice: nodes q_lo + k * delta on every axis, edges to the 3^n - 1 (or 2n, or wider) neighbours.
 
 Node validity and node cost rate come from the problem's own batched functions
 (``problem.is_valid``, ``problem.static_cost_rate``), evaluated for all nodes in a few
 chunked calls. An edge a -> b exists when both nodes are valid and the straight
 motion between them is valid, ``problem.motion_valid(a, b)``; its cost is the
-trapezoid 0.5 (c(a) + c(b)) ||q_a - q_b||. Edge validity is kept as one bit per
+trapezoid 0.5 (c(a) + c(b)) ||q_a - q_b|| ("full", "axis"), or the exact closed-form integral
+of c along the edge ("extended", :mod:`planners.grid.exact_edges`). Edge validity is kept as one bit per
 (node, direction) in ``edge_bits``, the form the search kernel reads.
 
 Fast edge validity (``edge_check="lipschitz"``, the default for a plain :class:`Problem`):
@@ -48,12 +49,15 @@ import numpy as np
 from numba import njit
 
 from planners.grid import search_kernel
+from planners.grid.exact_edges import exact_edge_model
 from planners.grid.search_kernel import StrideGraph
 from planners.problem import Problem
 from planners.problem.obstacles import Box, Circle, Floor
 
-CONNECTIVITIES = ("full", "axis")
+CONNECTIVITIES = ("full", "axis", "extended")
 MAX_LATTICE_NODES = 400_000_000
+# the largest grid any planner allocates, bytes; a grid needing more is refused before allocating
+MEMORY_LIMIT_BYTES = 8 * 2**30
 NODE_CHUNK = 1 << 15  # nodes per batched call of the problem's functions
 PAIR_CHUNK = 1 << 16  # edges per batched motion_valid call
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
@@ -64,19 +68,50 @@ class LatticeTimeout(Exception):
 
 
 def direction_steps(n: int, connectivity: str = "full") -> np.ndarray:
-    """Neighbour steps in {-1, 0, 1}^n, lexicographic; (D, n) int64.
+    """Neighbour steps, lexicographic; (D, n) int64.
 
-    "full": all 3^n - 1 non-zero steps; "axis": the 2n unit steps. In both, the step
-    at index D - 1 - d is the negation of step d, and the second half (first non-zero
-    component +1) are the "forward" directions.
+    "full": all 3^n - 1 non-zero steps in {-1, 0, 1}^n; "axis": the 2n unit steps;
+    "extended": every step in {-2, ..., 2}^n whose components have no common divisor
+    (98 in 3-D, 16 in 2-D; a non-primitive step such as (2, 2, 0) is two (1, 1, 0) steps).
+    In all, the step at index D - 1 - d is the negation of step d, and the second half
+    (first non-zero component positive) are the "forward" directions.
     """
     if connectivity not in CONNECTIVITIES:
         raise ValueError(f"connectivity must be one of {CONNECTIVITIES}, got {connectivity!r}")
-    steps = np.array(list(np.ndindex(*(3,) * n)), dtype=np.int64).reshape(-1, n) - 1
+    r = 2 if connectivity == "extended" else 1
+    steps = np.array(list(np.ndindex(*(2 * r + 1,) * n)), dtype=np.int64).reshape(-1, n) - r
     steps = steps[np.any(steps != 0, axis=1)]
     if connectivity == "axis":
         steps = steps[np.abs(steps).sum(axis=1) == 1]
+    elif connectivity == "extended":
+        steps = steps[np.gcd.reduce(np.abs(steps), axis=1) == 1]
     return steps
+
+
+def edge_cost_kind(connectivity: str) -> str:
+    """"exact" (closed-form integral per edge) for the extended stencil, else "trapezoid"."""
+    return "exact" if connectivity == "extended" else "trapezoid"
+
+
+def check_grid_memory(shape: tuple[int, ...], bytes_per_node: int, what: str) -> None:
+    """Raise ValueError, before anything is allocated, when a grid would need more than MEMORY_LIMIT_BYTES."""
+    N = int(np.prod(np.asarray(shape, dtype=np.int64)))
+    need = N * int(bytes_per_node)
+    if need > MEMORY_LIMIT_BYTES or N > MAX_LATTICE_NODES:
+        cap = min(MEMORY_LIMIT_BYTES // int(bytes_per_node), MAX_LATTICE_NODES)
+        raise ValueError(
+            f"a {what} of {tuple(int(m) for m in shape)} = {N} nodes would need about {need / 2**30:.1f} GiB "
+            f"({bytes_per_node} bytes per node); the limit is {MEMORY_LIMIT_BYTES / 2**30:g} GiB, "
+            f"i.e. {cap} nodes: use a coarser resolution")
+
+
+def lattice_bytes_per_node(n: int, n_directions: int) -> int:
+    """Bytes per node of a lattice search: rate, flags, edge bits, build margins and the search's arrays.
+
+    rate 8 + valid/evaluated 2 + ceil(D/8) edge bits + 8 n (float32 torque and clearance
+    margins while building) + the kernel's (g, rate, h) 24, parent 4, state 1, heap 12, heap position 4.
+    """
+    return 10 + (n_directions + 7) // 8 + 8 * n + 45
 
 
 def lattice_shape(q_min: np.ndarray, q_max: np.ndarray, resolution_rad: float) -> tuple[int, ...]:
@@ -104,7 +139,7 @@ class Lattice:
     Attributes:
         problem: the problem.
         resolution_rad: delta, the spacing on every axis, rad.
-        connectivity: "full" (3^n - 1 neighbours) or "axis" (2n).
+        connectivity: "full" (3^n - 1 neighbours), "axis" (2n) or "extended" (see :func:`direction_steps`).
         shape: nodes per axis; node index = C-order flat index of the integer coordinates k.
         q_lo: (n,) configuration of node k = 0, rad (the lower joint bounds).
         steps: (D, n) neighbour steps; dir_offset (D,) index offsets; dir_length (D,) edge lengths, rad.
@@ -114,6 +149,7 @@ class Lattice:
         edge_bits: (N, ceil(D/8)) uint8 edge validity (see :class:`planners.grid.search_kernel.StrideGraph`).
         edge_check: "lipschitz" or "dense" (see the module docstring).
         stats: figures of the build (seconds, certified and densely checked edges).
+        edge_cost: "trapezoid" or "exact" (see :func:`edge_cost_kind`).
     """
 
     problem: Problem
@@ -130,6 +166,7 @@ class Lattice:
     edge_bits: np.ndarray
     edge_check: str
     stats: dict[str, Any] = field(default_factory=dict)
+    edge_cost: str = "trapezoid"
     _tmarg: np.ndarray | None = None
     _cmarg: np.ndarray | None = None
     _tB: np.ndarray | None = None
@@ -165,7 +202,18 @@ class Lattice:
 
     def graph(self) -> StrideGraph:
         """The stride graph the search kernel runs on (shares this lattice's arrays)."""
-        return StrideGraph(self.rate, self.edge_bits, self.dir_offset, self.dir_length)
+        exact = None
+        if self.edge_cost == "exact":
+            exact = exact_edge_model(self.problem, self.shape, self.q_lo, self.resolution_rad, self.steps)
+        return StrideGraph(self.rate, self.edge_bits, self.dir_offset, self.dir_length, exact)
+
+    def segment_cost(self, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
+        """Cost of straight segments by this lattice's edge rule (trapezoid or exact); (..., n) -> (...)."""
+        qa, qb = np.broadcast_arrays(np.asarray(qa, float), np.asarray(qb, float))
+        if self.edge_cost == "exact":
+            return self.problem.segment_static_cost_exact(qa, qb)
+        c0, c1 = self.problem.static_cost_rate(qa), self.problem.static_cost_rate(qb)
+        return 0.5 * (c0 + c1) * np.linalg.norm(qb - qa, axis=-1)
 
     def edge_count(self) -> int:
         """Directed edges (each undirected edge counts twice)."""
@@ -352,7 +400,7 @@ def build_lattice(
     Args:
         problem: the problem (bounds, validity, cost rate).
         resolution_rad: node spacing, rad (> 0).
-        connectivity: "full" (3^n - 1 neighbours) or "axis" (2n).
+        connectivity: "full" (3^n - 1 neighbours), "axis" (2n) or "extended" (see :func:`direction_steps`).
         evaluate: compute every node and edge now (else call :meth:`Lattice.evaluate` on regions).
         edge_check: "auto" (lipschitz when supported), "lipschitz" or "dense".
         deadline: ``time.perf_counter()`` value after which :class:`LatticeTimeout` is raised.
@@ -370,11 +418,9 @@ def build_lattice(
     t0 = time.perf_counter()
     shape = lattice_shape(problem.q_min, problem.q_max, resolution_rad)
     N = int(np.prod(shape, dtype=np.int64))
-    if N > MAX_LATTICE_NODES:
-        raise ValueError(f"a lattice of {shape} = {N} nodes is too large (limit {MAX_LATTICE_NODES}); "
-                         "use a coarser resolution")
     n = len(shape)
     steps = direction_steps(n, connectivity)
+    check_grid_memory(shape, lattice_bytes_per_node(n, len(steps)), f"{connectivity} lattice")
     strides = np.array([int(np.prod(shape[i + 1:])) for i in range(n)], dtype=np.int64)
     D = len(steps)
     lat = Lattice(
@@ -383,6 +429,7 @@ def build_lattice(
         dir_length=np.linalg.norm(steps, axis=1) * float(resolution_rad),
         valid=np.zeros(N, np.uint8), evaluated=np.zeros(N, np.uint8), rate=np.zeros(N),
         edge_bits=np.zeros((N, (D + 7) // 8), np.uint8), edge_check=edge_check,
+        edge_cost=edge_cost_kind(connectivity),
     )
     if evaluate:
         lat.evaluate(None, deadline=deadline)
@@ -401,12 +448,13 @@ def _certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> 
     for d in np.flatnonzero(forward):
         sa, sb = [], []
         for st, m in zip(lat.steps[d], shape, strict=True):
+            st = int(st)
             if st > 0:
-                sa.append(slice(0, m - 1))
-                sb.append(slice(1, m))
+                sa.append(slice(0, max(m - st, 0)))
+                sb.append(slice(st, m))
             elif st < 0:
-                sa.append(slice(1, m))
-                sb.append(slice(0, m - 1))
+                sa.append(slice(-st, m))
+                sb.append(slice(0, max(m + st, 0)))
             else:
                 sa.append(slice(None))
                 sb.append(slice(None))
@@ -441,6 +489,10 @@ def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated
     """
     n = shape.shape[0]
     D = steps.shape[0]
+    reach = 1  # the largest step component: nodes this far from every face have all neighbours inside
+    for d in range(D):
+        for a in range(n):
+            reach = max(reach, abs(steps[d, a]))
     coord = np.empty(n, np.int64)
     ncert = 0
     npend = 0
@@ -454,7 +506,7 @@ def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated
             c = r % shape[a]
             coord[a] = c
             r //= shape[a]
-            if c == 0 or c == shape[a] - 1:
+            if c < reach or c > shape[a] - 1 - reach:
                 interior = False
         for d in range(D):
             if full and forward[d] == 0:

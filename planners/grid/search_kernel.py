@@ -8,7 +8,9 @@ adjacency list. The cost of the edge v -> v + dir_offset[d] is the trapezoid
 
     0.5 * (rate[v] + rate[u]) * dir_length[d]
 
-(node cost rates times the edge's length). The thesis's 2-D grid is the special case
+(node cost rates times the edge's length), or, when the graph carries an exact edge model
+(``StrideGraph.exact``, :mod:`planners.grid.exact_edges`), the closed-form integral of the
+static cost along the edge. The thesis's 2-D grid is the special case
 rate = 1, dir_length = 1 (every step costs 1, diagonals included).
 
 The search is the thesis's (sec. 2.2, steps 1-4): OPEN is a binary heap, CLOSE the
@@ -35,6 +37,8 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from planners.grid.exact_edges import edge_cost, node_features
+
 # node states
 NEW, OPEN, CLOSED = 0, 1, 2
 # return codes of the compiled chunk
@@ -55,12 +59,15 @@ class StrideGraph:
             The bits must be symmetric (v -> u exists iff u -> v exists) and never point outside the array.
         dir_offset: (D,) int64 index offset of each direction.
         dir_length: (D,) float64 length of each direction's edge (the factor of the trapezoid).
+        exact: None (trapezoid edge costs) or the model of :func:`planners.grid.exact_edges.exact_edge_model`
+            (exact closed-form edge costs; the nodes are then a lattice in C order).
     """
 
     rate: np.ndarray
     edge_bits: np.ndarray
     dir_offset: np.ndarray
     dir_length: np.ndarray
+    exact: tuple | None = None
 
     def __post_init__(self) -> None:
         self.rate = np.ascontiguousarray(self.rate, dtype=np.float64)
@@ -194,7 +201,7 @@ def _push_start(start, start_cost, h, weight, nd, parent, state, hk, hv, pos, cn
 
 @njit(cache=True)
 def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
-         parent, state, hk, hv, pos, cnt, goal, max_exp, trace, reopen):
+         parent, state, hk, hv, pos, cnt, goal, max_exp, trace, reopen, exact=None):
     """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done.
 
     ``nd[v] = (g[v], rate[v])``, or ``(g[v], rate[v], h[v])`` with a heuristic (``h`` is then
@@ -203,6 +210,7 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
     so comparisons read contiguous memory; key = g, or g + weight * h with a heuristic.
     ``reopen``: put a CLOSED node back on OPEN when a cheaper cost arrives (thesis step 3b);
     when False, CLOSED nodes are final (weighted A* without re-expansions).
+    ``exact``: None, or an exact edge model (cost of v -> u in closed form, see StrideGraph).
     ``trace`` is None or the tuple
     (sel, nchild, child, child_g, snap_state, snap_g, snap_parent, snap_close, closeseq).
     """
@@ -244,6 +252,8 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
             break
         gv = nd[v, 0]
         rv = nd[v, 1]
+        if exact is not None:
+            node_features(v, exact)
         for byte in range(nbytes):
             b8 = bits[v, byte]
             d = byte * 8
@@ -256,7 +266,10 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
                             ok = False
                     if ok:
                         generated += 1
-                        ng = gv + 0.5 * (rv + nd[u, 1]) * dir_len[d]
+                        if exact is None:
+                            ng = gv + 0.5 * (rv + nd[u, 1]) * dir_len[d]
+                        else:
+                            ng = gv + edge_cost(exact, d)
                         if trace is not None:
                             if t >= 0:
                                 kk = trace[1][t]
@@ -425,7 +438,7 @@ def search(
                 break
             step = min(step, left)
         code = _run(nd, graph.edge_bits, graph.dir_offset, graph.dir_length, h, w, al, rk,
-                    parent, state, hk, hv, pos, cnt, int(goal), step, tr, bool(reopen))
+                    parent, state, hk, hv, pos, cnt, int(goal), step, tr, bool(reopen), graph.exact)
         if code == _FOUND:
             status = "found"
             break

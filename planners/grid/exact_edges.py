@@ -1,0 +1,105 @@
+"""The exact closed-form static cost of lattice edges, factorised per node for the search kernel.
+
+:mod:`planners.problem.static_cost` integrates c along a straight segment in closed form:
+cost = L (length_weight + 0.5 sum_{j <= m} P_jm [M(a_j - a_m, b_j - b_m) + M(a_j + a_m, b_j + b_m)]),
+with a_j the absolute angle phi_j at the segment's start, b_j its change over the segment and
+M(a, b) = integral_0^1 cos(a + b s) ds = cos(a + b/2) sinc(b/2). This module writes the same
+sum with M(a, b) = cos(a) [cos(b/2) sinc(b/2)] - sin(a) [sin(b/2) sinc(b/2)]: the brackets depend
+only on the edge's direction (b = the step's change of phi, identical for every node), and
+cos a, sin a only on the node. So the kernel computes the node's n^2 angle pairs' cosines and
+sines once per expansion and every edge out of it is a dot product of length 2 n^2, with no
+per-edge memory (98 directions on millions of nodes would not fit). The diagonal minus terms
+(a = 0, b = 0, M = 1) are a constant per direction. Tested against
+:meth:`Problem.segment_static_cost_exact` (the one implementation) edge by edge.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from planners.problem.static_cost import pair_weights
+
+
+def exact_edge_model(problem, shape: tuple[int, ...], q_lo: np.ndarray, resolution_rad: float,
+                     steps: np.ndarray) -> tuple:
+    """The tuple the search kernel reads to cost edges exactly (see :func:`node_features`, :func:`edge_cost`).
+
+    (shape (n,) int64, q_lo (n,), h, pj (K,) int64, pm (K,), sgn (K,) float64 +1/-1,
+    alpha (D, K), beta (D, K), const (D,), length (D,), length_weight, feature buffer (2K,)).
+    """
+    n = len(shape)
+    P = pair_weights(problem.arm.gravity_coefficients(), problem.torque_weight)
+    pj, pm, sg, w = [], [], [], []
+    const = 0.0
+    for j in range(n):
+        for m in range(j, n):
+            pj.append(j)
+            pm.append(m)
+            sg.append(1.0)
+            w.append(P[j, m])
+            if m > j:
+                pj.append(j)
+                pm.append(m)
+                sg.append(-1.0)
+                w.append(P[j, m])
+            else:
+                const += P[j, m]  # M(0, 0) = 1
+    pj_a, pm_a, sg_a, w_a = (np.array(pj, np.int64), np.array(pm, np.int64), np.array(sg), np.array(w))
+    dq = np.asarray(steps, float) * float(resolution_rad)
+    dphi = np.cumsum(dq, axis=1)  # (D, n)
+    b = dphi[:, pj_a] + sg_a * dphi[:, pm_a]  # (D, K)
+    half = 0.5 * b
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sinc = np.where(np.abs(half) > 1e-8, np.sin(half) / np.where(half == 0, 1.0, half), 1.0 - half * half / 6.0)
+    alpha = w_a * np.cos(half) * sinc
+    beta = -w_a * np.sin(half) * sinc
+    length = np.linalg.norm(dq, axis=1)
+    return (np.asarray(shape, np.int64), np.asarray(q_lo, float).copy(), float(resolution_rad), pj_a, pm_a, sg_a,
+            np.ascontiguousarray(alpha), np.ascontiguousarray(beta), np.full(len(steps), const), length,
+            float(problem.length_weight), np.zeros(2 * len(pj_a)))
+
+
+@njit(cache=True, inline="always")
+def node_features(v, ex):  # pragma: no cover - compiled
+    """Fill the model's buffer with cos and sin of the angle pairs phi_j +- phi_m at node v."""
+    shape, q_lo, h, pj, pm, sg = ex[0], ex[1], ex[2], ex[3], ex[4], ex[5]
+    buf = ex[11]
+    n = shape.shape[0]
+    phi = np.empty(n)
+    r = v
+    for a in range(n - 1, -1, -1):
+        c = r % shape[a]
+        r //= shape[a]
+        phi[a] = q_lo[a] + c * h
+    for a in range(1, n):
+        phi[a] += phi[a - 1]
+    K = pj.shape[0]
+    for k in range(K):
+        A = phi[pj[k]] + sg[k] * phi[pm[k]]
+        buf[k] = math.cos(A)
+        buf[K + k] = math.sin(A)
+
+
+@njit(cache=True, inline="always")
+def edge_cost(ex, d):  # pragma: no cover - compiled
+    """Exact static cost of the edge in direction d from the node last given to :func:`node_features`."""
+    alpha, beta, const, length, lw, buf = ex[6], ex[7], ex[8], ex[9], ex[10], ex[11]
+    K = alpha.shape[1]
+    s = const[d]
+    for k in range(K):
+        s += alpha[d, k] * buf[k] + beta[d, k] * buf[K + k]
+    c = length[d] * (lw + 0.5 * s)
+    return c if c > 0.0 else 0.0
+
+
+@njit(cache=True)
+def edge_costs_of(ex, vs, ds):  # pragma: no cover - compiled
+    """Costs of the edges (vs[i], ds[i]) by the kernel's own formula (for tests and tables)."""
+    out = np.empty(vs.shape[0])
+    for i in range(vs.shape[0]):
+        node_features(vs[i], ex)
+        out[i] = edge_cost(ex, ds[i])
+    return out
