@@ -16,7 +16,8 @@ the signed distance phi = ||q - goal|| - r0; u is approximated by travel_time + 
 
 Zero rates. c is zero where every static torque vanishes (the arm hanging straight down,
 length weight 0), where the speed 1 / c is infinite; c is floored at ``RATE_FLOOR`` x max c,
-which changes any path's cost by at most that floor times its length (reported in the stats).
+which changes any path's cost by at most that floor times its length (reported in the stats;
+a smaller floor, 1e-9, made scikit-fmm leave the start's node unreached on two-link at 2 deg).
 
 Path. From the start, steps of ``step_fraction`` x h against the gradient of u (second-order
 Runge-Kutta on the normalised field), the gradient being interpolated (multilinear) from
@@ -24,7 +25,9 @@ finite differences over valid nodes only (one-sided next to a mask). The descent
 within 1.5 h of the goal and is joined to it by a straight segment, so the path starts and
 ends exactly at the start and goal. The path is then checked with ``problem.path_valid`` and
 costed with the exact closed form (``problem.path_static_cost_exact``); the status is exact
-only when it is valid.
+only when it is valid. When the gradient path cuts a corner of the valid set (shelf at 2 deg),
+the planner falls back to a descent from node to neighbouring node of least u, each move
+checked (:func:`descend_on_nodes`, ``stats["descent"] = "nodes"``).
 
 Known limits of scikit-fmm (its issues 18, 28, 37, 80): order 2 can raise "Negative
 discriminant" on rough speed fields (the planner then reruns order 1 and says so in the
@@ -46,7 +49,7 @@ from planners.base import Budget, Plan, Planner, PlannerOptions, PlanStatus, reg
 from planners.grid.lattice import NODE_CHUNK, check_grid_memory, lattice_shape
 from planners.problem import Problem
 
-RATE_FLOOR = 1e-9  # relative to max c: speed = 1 / max(c, RATE_FLOOR * max c)
+RATE_FLOOR = 1e-6  # relative to max c: speed = 1 / max(c, RATE_FLOOR * max c)
 # bytes per grid node: valid, rate/speed, phi (+mask), travel time (+mask) and scikit-fmm's own
 # arrays (flags, heap index, distance), measured ~ 60 B on this version; gradients (n x 8 B)
 FMM_BYTES_PER_NODE = 64
@@ -104,6 +107,7 @@ class ValueField:
         ok = np.isfinite(vals)
         if not np.any(ok):
             return float("inf")
+        w = w + 1e-12  # on a face or a node only some corners weigh: let the others count if those are masked
         return float(np.sum(w[ok] * vals[ok]) / np.sum(w[ok]))
 
     def _corners(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -193,7 +197,10 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
 
 
 def _gradient(u: np.ndarray, h: float) -> list[np.ndarray]:
-    """Finite-difference gradient of u over finite values: central, one-sided next to inf, nan where neither."""
+    """Finite-difference gradient of u over finite values: central, one-sided next to inf, 0 where neither.
+
+    nan where u itself is not finite. With errors silenced: inf - inf is dropped by the mask.
+    """
     out = []
     for a in range(u.ndim):
         fin = np.isfinite(u)
@@ -205,10 +212,12 @@ def _gradient(u: np.ndarray, h: float) -> list[np.ndarray]:
         sl_lo[a] = slice(None, -1)
         hi, lo = tuple(sl_hi), tuple(sl_lo)
         both = fin[hi] & fin[lo]
-        diff = np.where(both, u[hi] - u[lo], np.nan) / h  # (u[k+1] - u[k]) / h at k in lo
+        with np.errstate(invalid="ignore"):
+            diff = np.where(both, u[hi] - u[lo], np.nan) / h  # (u[k+1] - u[k]) / h at k in lo
         up[lo] = diff  # forward difference at k
         dn[hi] = diff  # backward difference at k+1
         g = np.where(np.isnan(up), dn, np.where(np.isnan(dn), up, 0.5 * (up + dn)))
+        g[np.isnan(g)] = 0.0  # both neighbours on this axis masked: the front cannot move along it here
         g[~fin] = np.nan
         out.append(g)
     return out
@@ -225,8 +234,9 @@ class _Descent:
         corners, w = self.f._corners(q)
         gv = self.g[tuple(corners.T)]  # (2^n, n)
         ok = np.all(np.isfinite(gv), axis=1)
-        if not np.any(ok) or np.sum(w[ok]) <= 0:
+        if not np.any(ok):
             return None
+        w = w + 1e-12  # see ValueField.value
         gr = (w[ok, None] * gv[ok]).sum(axis=0) / np.sum(w[ok])
         nrm = float(np.linalg.norm(gr))
         if nrm <= 0 or not np.isfinite(nrm):
@@ -262,6 +272,55 @@ def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
         pts.append(q.copy())
     else:
         return None, f"the descent did not reach the goal within {max_steps} steps"
+    pts.append(goal.copy())
+    return np.asarray(pts), ""
+
+
+def descend_on_nodes(problem: Problem, field_: ValueField, deadline: float | None = None
+                     ) -> tuple[np.ndarray | None, str]:
+    """The fallback path: from node to neighbouring node (3^n - 1 stencil) of least u, each move checked.
+
+    Starts with a straight join from the start to its valid neighbour node of least u and ends
+    with one to the goal; every move is a ``problem.motion_valid`` motion and lowers u, so it
+    terminates. Coarser than the gradient path (zig-zags at the lattice's angles).
+    """
+    f = field_
+    n = len(f.shape)
+    m = np.asarray(f.shape)
+    steps = np.array(list(np.ndindex(*(3,) * n)), dtype=np.int64) - 1
+    steps = steps[np.any(steps != 0, axis=1)]
+    goal = np.asarray(problem.goal, float)
+    start = np.asarray(problem.start, float)
+    corners, _ = f._corners(start)
+    cand = [c for c in corners if np.isfinite(f.u[tuple(c)])
+            and bool(problem.motion_valid(start, f.q_lo + c * f.h))]
+    if not cand:
+        return None, "no grid node next to the start can be joined to it by a valid motion"
+    k = min(cand, key=lambda c: f.u[tuple(c)])
+    pts = [start, f.q_lo + k * f.h]
+    for it in range(int(np.prod(m))):
+        if deadline is not None and it % 64 == 0 and time.perf_counter() > deadline:
+            return None, "time limit reached during the descent"
+        q = f.q_lo + k * f.h
+        if np.linalg.norm(q - goal) <= 1.5 * f.h and bool(problem.motion_valid(q, goal)):
+            break
+        nb = k + steps
+        inside = np.all((nb >= 0) & (nb < m), axis=1)
+        nb = nb[inside]
+        un = f.u[tuple(nb.T)]
+        order = np.argsort(un)
+        moved = False
+        for i in order:
+            if not (un[i] < f.u[tuple(k)]):
+                break
+            qn = f.q_lo + nb[i] * f.h
+            if bool(problem.motion_valid(q, qn)):
+                k = nb[i]
+                pts.append(qn)
+                moved = True
+                break
+        if not moved:
+            return None, f"the node descent is stuck at {np.round(np.rad2deg(q), 3).tolist()} deg"
     pts.append(goal.copy())
     return np.asarray(pts), ""
 
@@ -302,10 +361,16 @@ class FastMarchingPlanner(Planner):
         if path is None:
             status = PlanStatus.TIMEOUT if "time limit" in why else PlanStatus.FAILED
             return Plan(status=status, stats=stats, message=why)
+        stats["descent"] = "gradient"
+        if not problem.path_valid(path):
+            # the interpolated gradient cut a corner of the valid set: fall back to the node descent
+            stats["gradient_path_cost"] = problem.path_static_cost_exact(path)
+            path, why = descend_on_nodes(problem, fld, deadline)
+            stats["descent"] = "nodes"
+            if path is None or not problem.path_valid(path):
+                return Plan(status=PlanStatus.FAILED, stats=stats,
+                            message="neither the gradient path (it cuts a corner of the valid set) nor the node "
+                                    f"descent is a valid motion{': ' + why if why else ''}; try a finer resolution")
         cost = problem.path_static_cost_exact(path)
         stats["descent_points"] = len(path)
-        if not problem.path_valid(path):
-            return Plan(status=PlanStatus.FAILED, waypoints=None, cost=float("nan"), stats=stats,
-                        message="the path descended from the value function is not a valid motion "
-                                f"(cost {cost:.6g}); try a finer resolution")
         return Plan(status=PlanStatus.EXACT, waypoints=path, cost=cost, stats=stats)
