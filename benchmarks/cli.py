@@ -23,6 +23,7 @@ COMMANDS = {
     "thesis": "benchmarks.report.thesis:cmd_thesis",
     "perf": "benchmarks.perf.command:cmd_perf",
     "arena": "benchmarks.report.arena:cmd_arena",
+    "optimum": "benchmarks.optimum:cmd_optimum",
 }
 
 
@@ -78,6 +79,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print the figures as JSON")
     s.add_argument("--quick", action="store_true", help="small sizes only (for tests)")
     s.add_argument("--out", default="results/perf.csv", metavar="FILE", help="CSV output")
+
+    s = sub.add_parser("optimum", help="estimate a scenario's continuous optimum (fast marching + Richardson)")
+    s.add_argument("scenario", help="shipped scenario name or path to a TOML file")
+    s.add_argument("--resolutions", default="4.5,3,2", metavar="DEG,DEG,DEG",
+                   help="three fast marching spacings in a constant ratio, coarsest first (default 4.5,3,2)")
+    s.add_argument("--no-polish", action="store_true", help="skip the collocation polish of the finest path")
+    s.add_argument("--json", action="store_true", help="print the estimate as JSON on stdout")
+    s.add_argument("--plot", metavar="FILE",
+                   help="also draw static cost against resolution (dijkstra full / extended, fast_marching) "
+                        "with the estimate's band (PNG/SVG/PDF)")
+    s.add_argument("--plot-resolutions", default="6,5,4,3,2", metavar="DEG,...",
+                   help="resolutions of the figure (default 6,5,4,3,2)")
 
     s = sub.add_parser("arena", help="open a run directory in Planner Arena")
     s.add_argument("dir", help="run directory")

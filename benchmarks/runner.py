@@ -89,7 +89,7 @@ WARMUP_ENV = "LIFTBENCH_WARMUP"  # "0": no JIT warm-up in the workers
 # libraries' thread pools: one thread per worker, so --jobs N uses N cores (set unless the user set them)
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "NUMBA_NUM_THREADS": "1"}
-RUN_FILES = ("runs.csv", "progress.csv", "summary.csv", "summary.md", "meta.json")
+RUN_FILES = ("runs.csv", "progress.csv", "summary.csv", "summary.md", "meta.json", "optima.csv")
 RUN_DIRS = ("paths", "logs")
 
 
@@ -776,7 +776,8 @@ class RunWriter:
 
 
 def finalize(run_dir: Path, runs: list[RunSpec]) -> None:
-    """All runs done: fill optimality_gap, rewrite runs.csv / progress.csv in suite order, write the summary."""
+    """All runs done: fill optimality_gap, rewrite runs.csv / progress.csv in suite order, estimate the
+    continuous optimum of every problem (``optima.csv``), write the summary."""
     from benchmarks.report.summary import fill_optimality_gap, load_run, summary_table, write_summary_md
     from benchmarks.tables import SUMMARY_COLUMNS
 
@@ -797,7 +798,10 @@ def finalize(run_dir: Path, runs: list[RunSpec]) -> None:
         write_table(prog_path, PROGRESS_COLUMNS, prog)
     else:
         write_table(prog_path, PROGRESS_COLUMNS, [])
-    write_table(run_dir / "summary.csv", SUMMARY_COLUMNS, summary_table(df))
+    from benchmarks.optimum import run_optima
+
+    optima = run_optima(run_dir, runs, df)  # once per problem, reused on resume
+    write_table(run_dir / "summary.csv", SUMMARY_COLUMNS, summary_table(df, optima))
     write_summary_md(run_dir, load_run(run_dir))
 
 

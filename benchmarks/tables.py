@@ -1,12 +1,14 @@
 """The one declaration of the benchmark tables' columns, and their typed reading and writing.
 
-Three tables live in a run directory:
+Four tables live in a run directory:
 
 - ``runs.csv``: one row per run; columns :data:`RUNS_COLUMNS` = the run fields
   (:data:`RUN_FIELDS`), every metric of the evaluator (``benchmarks.metrics.METRICS``),
   then the planner's own figures (:data:`PLANNER_STATS`) and where the run executed.
 - ``progress.csv``: anytime planners' best cost over time, :data:`PROGRESS_COLUMNS`.
 - ``summary.csv``: per scenario x sweep point x label, :data:`SUMMARY_COLUMNS`.
+- ``optima.csv``: per problem (scenario x scenario sweep point), the continuous optimum's
+  estimate (:mod:`benchmarks.optimum`), :data:`OPTIMA_COLUMNS`.
 
 Each column is ``name -> Column(dtype, unit, description)``; the dtype is a pandas dtype
 string (``"str"``, ``"float64"``, ``"Int64"``, ``"boolean"``). Tables are written with a
@@ -150,8 +152,39 @@ def _summary_columns() -> dict[str, Column]:
         "gap_to_lattice_optimum": Column("float64", "", "median over successful runs of static_cost / "
                                                         "lattice_optimum_static_cost - 1 (negative: better "
                                                         "than the lattice allows)"),
+        "continuous_optimum_static_cost": Column("float64", unit, "estimate of the continuous optimum of the "
+                                                                  "static objective (optima.csv; empty if none)"),
+        "gap_to_continuous_optimum": Column("float64", "", "median over successful runs of static_cost / "
+                                                           "continuous_optimum_static_cost - 1: the headline of "
+                                                           "path optimality"),
     })
     return cols
+
+
+def _optima_columns() -> dict[str, Column]:
+    unit = RUNS_COLUMNS["static_cost"].unit if "static_cost" in RUNS_COLUMNS else ""
+    return {
+        "scenario": Column("str", "", "scenario name"),
+        "sweep": Column("str", "", "JSON object of the scenario fields of the sweep point"),
+        "problem": Column("str", "", "problem key: scenario and its scenario sweep values"),
+        "resolutions_deg": Column("str", "deg", "JSON list: fast marching grid spacings, coarsest first"),
+        "fmm_values": Column("str", unit, "JSON list: fast marching value function at the start on each grid"),
+        "fmm_path_costs": Column("str", unit, "JSON list: exact static cost of fast marching's path on each grid"),
+        "observed_order": Column("float64", "", "observed convergence order p of the values (empty: not monotone)"),
+        "continuous_optimum_static_cost": Column("float64", unit, "Richardson extrapolation of the values"),
+        "error_bar": Column("float64", unit, "half-width of the band: grid convergence index 1.25 |u3 - u2| / "
+                                             "(r^p - 1), widened to the best verified path if that is lower"),
+        "error_bar_rel": Column("float64", "", "error_bar / continuous_optimum_static_cost"),
+        "best_path_static_cost": Column("float64", unit, "exact static cost of the best verified path known "
+                                                         "(an upper bound of the optimum)"),
+        "best_path_source": Column("str", "", "which path that is"),
+        "polished_static_cost": Column("float64", unit, "collocation (static, warm from fast marching) path cost"),
+        "seconds": Column("float64", "s", "wall time of the estimate"),
+        "note": Column("str", "", "fallbacks, non-monotone convergence, widened bar"),
+    }
+
+
+OPTIMA_COLUMNS: dict[str, Column] = _optima_columns()
 
 
 SUMMARY_COLUMNS: dict[str, Column] = _summary_columns()
@@ -160,6 +193,7 @@ TABLES: dict[str, dict[str, Column]] = {
     "runs.csv": RUNS_COLUMNS,
     "progress.csv": PROGRESS_COLUMNS,
     "summary.csv": SUMMARY_COLUMNS,
+    "optima.csv": OPTIMA_COLUMNS,
 }
 
 

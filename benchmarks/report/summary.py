@@ -52,6 +52,7 @@ class RunData:
         runs: runs.csv with its declared dtypes.
         progress: progress.csv (possibly empty).
         summary: summary.csv, or None while the run is incomplete.
+        optima: optima.csv (the continuous optimum per problem), or None.
     """
 
     dir: Path
@@ -59,6 +60,7 @@ class RunData:
     runs: pd.DataFrame
     progress: pd.DataFrame
     summary: pd.DataFrame | None
+    optima: pd.DataFrame | None = None
 
     @functools.cached_property
     def sweep(self) -> pd.DataFrame:
@@ -100,7 +102,7 @@ def load_run(run_dir: Path | str) -> RunData:
         except json.JSONDecodeError as exc:
             raise LiftbenchError(f"{run_dir / 'meta.json'}: not valid JSON: {exc}") from None
     return RunData(dir=run_dir, meta=meta, runs=tables["runs.csv"], progress=tables["progress.csv"],
-                   summary=tables.get("summary.csv"))
+                   summary=tables.get("summary.csv"), optima=tables.get("optima.csv"))
 
 
 # ---------------------------------------------------------------- derived numbers
@@ -192,10 +194,11 @@ def fill_optimality_gap(runs: pd.DataFrame) -> pd.DataFrame:
     return runs
 
 
-def summary_table(runs: pd.DataFrame) -> pd.DataFrame:
+def summary_table(runs: pd.DataFrame, optima: pd.DataFrame | None = None) -> pd.DataFrame:
     """One row per scenario x sweep point x label, columns :data:`benchmarks.tables.SUMMARY_COLUMNS`.
 
-    Groups are in the order of their first run in the suite.
+    Groups are in the order of their first run in the suite. ``optima``: the run's
+    ``optima.csv`` (continuous optimum per problem key), or None (those columns stay empty).
     """
     if len(runs) == 0:
         return pd.DataFrame({c: pd.Series([], dtype=col.dtype) for c, col in SUMMARY_COLUMNS.items()})
@@ -203,6 +206,10 @@ def summary_table(runs: pd.DataFrame) -> pd.DataFrame:
     ok = success_mask(runs)
     keys = problem_keys(runs)
     refs = reference_costs(runs)
+    cont: dict[str, float] = {}
+    if optima is not None and len(optima):
+        cont = {str(k): float(v) for k, v in zip(optima["problem"], optima["continuous_optimum_static_cost"],
+                                                 strict=True) if pd.notna(v)}
     rows = []
     first = runs.groupby(["scenario", "sweep", "label"], sort=False)["run_index"].min().sort_values(kind="stable")
     for scenario, sweep, label in first.index:
@@ -228,6 +235,10 @@ def summary_table(runs: pd.DataFrame) -> pd.DataFrame:
         row["gap_to_best"] = median_ci(gaps_best.to_numpy()).median
         row["lattice_optimum_static_cost"] = lattice
         row["gap_to_lattice_optimum"] = median_ci(gaps_lat.to_numpy()).median
+        c_opt = cont.get(pk, math.nan)
+        row["continuous_optimum_static_cost"] = c_opt
+        row["gap_to_continuous_optimum"] = median_ci(
+            _gap(gok["static_cost"], pd.Series(c_opt, index=gok.index)).to_numpy()).median
         rows.append(row)
     df = pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS))
     return df.astype({c: col.dtype for c, col in SUMMARY_COLUMNS.items()})
@@ -267,7 +278,7 @@ def sweep_text(sweep: str) -> str:
 def _summary_of(run: RunData) -> pd.DataFrame:
     if run.summary is not None and run.complete:
         return run.summary
-    return summary_table(fill_optimality_gap(run.runs))
+    return summary_table(fill_optimality_gap(run.runs), run.optima)
 
 
 def _blocks(summary: pd.DataFrame) -> list[tuple[str, pd.DataFrame]]:
@@ -298,7 +309,7 @@ def _table_rows(rows: pd.DataFrame, wide: bool) -> tuple[list[str], list[list[st
         headers = ["planner", "runs", "success rate [95% CI]", "time_s median [95% CI]",
                    "static_cost median [95% CI]", "static_cost_smoothed", "dynamic_cost_N2m2s", "toppra_duration_s",
                    "peak_rss_MB"]
-    headers += ["gap_to_best", "gap_to_lattice_optimum"]
+    headers += ["gap_to_continuous_optimum", "gap_to_best", "gap_to_lattice_optimum"]
     body = []
     for _, r in rows.iterrows():
         if wide:
@@ -309,7 +320,8 @@ def _table_rows(rows: pd.DataFrame, wide: bool) -> tuple[list[str], list[list[st
                                                           "toppra_duration_s", "peak_rss_MB")]
         else:
             cells = [_row_label(r), f"{r['successes']}/{r['runs']}", _ci(r, "time_s"), _ci(r, "static_cost")]
-        cells += [_pct(r["gap_to_best"]), _pct(r["gap_to_lattice_optimum"])]
+        cells += [_pct(r.get("gap_to_continuous_optimum")), _pct(r["gap_to_best"]),
+                  _pct(r["gap_to_lattice_optimum"])]
         body.append(cells)
     return headers, body
 

@@ -146,15 +146,22 @@ def evaluate_nodes(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h
 
 
 def value_function(problem: Problem, resolution_rad: float, order: int = 2,
-                   deadline: float | None = None) -> ValueField:
-    """u on the grid of spacing ``resolution_rad`` (see the module docstring). Raises ValueError if too large."""
+                   deadline: float | None = None, align_goal: bool = True) -> ValueField:
+    """u on the grid of spacing ``resolution_rad`` (see the module docstring). Raises ValueError if too large.
+
+    ``align_goal``: the grid is q_goal + k h (inside the bounds), so the source sits on a node and
+    looks the same at every spacing; its error is then a smooth function of h, which Richardson's
+    extrapolation needs (with nodes at q_min + k h the 4.5 / 3 / 2 deg values on thesis-lift were
+    not monotone). False: nodes at q_min + k h, like the lattice.
+    """
     import skfmm
 
     t0 = time.perf_counter()
     h = float(resolution_rad)
-    shape = lattice_shape(problem.q_min, problem.q_max, h)
+    qmin, qmax, goal = (np.asarray(x, float) for x in (problem.q_min, problem.q_max, problem.goal))
+    q_lo = goal - np.floor((goal - qmin) / h + 1e-9) * h if align_goal else qmin.copy()
+    shape = lattice_shape(q_lo, qmax, h)
     check_grid_memory(shape, FMM_BYTES_PER_NODE + 8 * len(shape), "fast marching grid")
-    q_lo = np.asarray(problem.q_min, float).copy()
     valid, rate = evaluate_nodes(problem, shape, q_lo, h, deadline)
     t_nodes = time.perf_counter() - t0
     n = len(shape)

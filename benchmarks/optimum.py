@@ -1,0 +1,290 @@
+"""The reference optimum of a problem: the continuous optimum of the static objective, estimated with an error bar.
+
+The static objective's value function solves an eikonal equation, so ``fast_marching`` (scikit-fmm)
+converges to the continuous optimum as the grid spacing h shrinks, unlike a lattice search
+(whose limit is the lattice metric's optimum, several percent higher). The estimate:
+
+1. fast marching at three spacings in a constant ratio r (default 4.5, 3, 2 deg: r = 1.5); u_k
+   is the value function at the start (its multilinear interpolation) on grid k, coarsest first;
+2. the observed order p = ln((u1 - u2) / (u2 - u3)) / ln r (monotone convergence required), and
+   Richardson's extrapolation u* = u3 - (u2 - u3) / (r^p - 1);
+3. the error bar: Roache's grid convergence index on the finest grid,
+   GCI = 1.25 |u3 - u2| / (r^p - 1) (safety factor 1.25 for three grids with an observed order);
+   without monotone convergence, no order is observed: u* = the finest value and the bar is
+   3 x the largest difference (flagged in ``note``);
+4. a bound that holds whatever the extrapolation does: every valid path's exact cost is at
+   least the optimum, so the best verified path (fast marching's finest path polished by
+   ``collocation`` in static mode warm-started from fast marching, or any planner's better
+   valid path in a run) is an upper bound; when it lies below u* - bar the bar is widened to it.
+
+:func:`estimate_optimum` does one problem; :func:`run_optima` all problems of a run
+(``optima.csv``, columns :data:`benchmarks.tables.OPTIMA_COLUMNS`), once each.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from planners.base import Budget, PlannerError, get_planner
+from planners.problem import Problem
+
+DEFAULT_RESOLUTIONS_DEG = (4.5, 3.0, 2.0)
+GCI_SAFETY = 1.25
+
+
+@dataclass
+class OptimumEstimate:
+    """The continuous optimum of one problem's static objective, (N·m)^2·rad.
+
+    Attributes:
+        problem: the problem's name.
+        resolutions_deg: fast marching spacings, coarsest first.
+        fmm_values: value function at the start on each grid.
+        fmm_path_costs: exact static cost of fast marching's path on each grid (nan if it failed).
+        observed_order: p of the Richardson extrapolation (nan when convergence was not monotone).
+        estimate: the extrapolated continuous optimum u*.
+        error_bar: half-width of the band around u* (see the module docstring).
+        best_path_cost: the best verified path's exact static cost (an upper bound of the optimum).
+        best_path_source: which path that is.
+        polished_cost: collocation's polished path cost (nan if not run or failed).
+        seconds: wall time of the estimate.
+        note: anything the reader must know (fallbacks, widened bar).
+        waypoints: the best verified path, (k, n) rad (not written to tables).
+    """
+
+    problem: str
+    resolutions_deg: list[float]
+    fmm_values: list[float]
+    fmm_path_costs: list[float]
+    observed_order: float
+    estimate: float
+    error_bar: float
+    best_path_cost: float
+    best_path_source: str
+    polished_cost: float
+    seconds: float
+    note: str = ""
+    waypoints: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def error_bar_rel(self) -> float:
+        return self.error_bar / self.estimate if self.estimate > 0 else math.nan
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("waypoints")
+        d["error_bar_rel"] = self.error_bar_rel
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+
+def richardson(values: list[float], ratio: float) -> tuple[float, float, float, str]:
+    """(estimate, error bar, observed order, note) from three values on spacings h, h/r, h/r^2."""
+    u1, u2, u3 = (float(v) for v in values)
+    d12, d23 = u1 - u2, u2 - u3
+    if all(map(math.isfinite, (u1, u2, u3))) and d23 != 0 and d12 / d23 > 1.0:
+        p = math.log(d12 / d23) / math.log(ratio)
+        f = ratio ** p - 1.0
+        return u3 - d23 / f, GCI_SAFETY * abs(d23) / f, p, ""
+    spread = max(abs(d12), abs(d23)) if all(map(math.isfinite, (u1, u2, u3))) else math.inf
+    return u3, 3.0 * spread, math.nan, "no monotone convergence: the finest value, bar 3 x the largest difference"
+
+
+def estimate_optimum(problem: Problem, resolutions_deg: tuple[float, ...] = DEFAULT_RESOLUTIONS_DEG,
+                     polish: bool = True, order: int = 2, time_limit_s: float = 300.0,
+                     known_paths: list[tuple[str, float]] | None = None) -> OptimumEstimate:
+    """The continuous optimum of ``problem`` with an error bar (see the module docstring).
+
+    Args:
+        resolutions_deg: three spacings in a constant ratio, coarsest first (degrees).
+        polish: polish the finest fast marching path with ``collocation`` (static mode).
+        order: scikit-fmm's stencil order.
+        known_paths: (source, exact cost) of other verified paths (e.g. a run's best).
+    """
+    res = [float(r) for r in resolutions_deg]
+    if len(res) != 3 or not (res[0] > res[1] > res[2] > 0):
+        raise ValueError(f"resolutions_deg must be three decreasing spacings, got {resolutions_deg}")
+    r1, r2 = res[0] / res[1], res[1] / res[2]
+    if abs(r1 - r2) > 1e-6 * r1:
+        raise ValueError(f"resolutions_deg must have a constant ratio, got {res} (ratios {r1:.4g}, {r2:.4g})")
+    t0 = time.perf_counter()
+    values, costs = [], []
+    best = (math.inf, "", None)
+    notes = []
+    for r in res:
+        plan = get_planner("fast_marching", resolution_deg=r, order=order).plan(problem, Budget(time_limit_s))
+        values.append(float(plan.stats.get("u_start", math.nan)))
+        ok = plan.solved and plan.waypoints is not None
+        c = float(problem.path_static_cost_exact(plan.waypoints)) if ok else math.nan
+        costs.append(c)
+        if ok and c < best[0]:
+            best = (c, f"fast_marching@{r:g}deg", plan.waypoints)
+        if plan.stats.get("order_fallback"):
+            notes.append(f"{r:g} deg: {plan.stats['order_fallback']}")
+    est, bar, p, note = richardson(values, r1)
+    if note:
+        notes.append(note)
+    polished = math.nan
+    if polish and math.isfinite(costs[-1]):
+        try:
+            col = get_planner("collocation", mode="static", warm_start="fast_marching",
+                              warm_start_options={"resolution_deg": res[-1], "order": order},
+                              warm_start_fraction=0.5)
+            plan = col.plan(problem, Budget(time_limit_s))
+            if plan.solved and plan.waypoints is not None and problem.path_valid(plan.waypoints):
+                polished = float(problem.path_static_cost_exact(plan.waypoints))
+                if polished < best[0]:
+                    best = (polished, "collocation static, warm from fast_marching", plan.waypoints)
+            else:
+                notes.append(f"collocation polish: {plan.status.value} {plan.message[:120]}")
+        except PlannerError as exc:  # collocation not installed
+            notes.append(f"collocation polish skipped: {exc}")
+    for src, c in known_paths or []:
+        if math.isfinite(c) and c < best[0]:
+            best = (float(c), src, None)
+    if math.isfinite(best[0]) and best[0] < est - bar:
+        notes.append(f"bar widened to the verified path {best[0]:.6g} below the extrapolation")
+        bar = est - best[0]
+    return OptimumEstimate(problem=problem.name, resolutions_deg=res, fmm_values=values, fmm_path_costs=costs,
+                           observed_order=p, estimate=est, error_bar=bar, best_path_cost=best[0],
+                           best_path_source=best[1], polished_cost=polished,
+                           seconds=time.perf_counter() - t0, note="; ".join(notes), waypoints=best[2])
+
+
+def optimum_row(scenario: str, sweep: str, key: str, e: OptimumEstimate) -> dict[str, Any]:
+    """An ``optima.csv`` row (:data:`benchmarks.tables.OPTIMA_COLUMNS`)."""
+    return {"scenario": scenario, "sweep": sweep, "problem": key,
+            "resolutions_deg": json.dumps(e.resolutions_deg), "fmm_values": json.dumps(e.fmm_values),
+            "fmm_path_costs": json.dumps([c if math.isfinite(c) else None for c in e.fmm_path_costs]),
+            "observed_order": e.observed_order, "continuous_optimum_static_cost": e.estimate,
+            "error_bar": e.error_bar, "error_bar_rel": e.error_bar_rel, "best_path_static_cost": e.best_path_cost,
+            "best_path_source": e.best_path_source, "polished_static_cost": e.polished_cost,
+            "seconds": e.seconds, "note": e.note}
+
+
+def resolution_series(problem: Problem, resolutions_deg: list[float],
+                      planners: tuple[tuple[str, dict[str, Any]], ...] | None = None,
+                      time_limit_s: float = 300.0) -> dict[str, list[float]]:
+    """Static cost (exact closed form of the returned path) against resolution, label -> costs (nan on failure).
+
+    Default planners: dijkstra full, dijkstra extended, fast_marching (the figure of
+    :mod:`benchmarks.report.optimum_plot`).
+    """
+    planners = planners or (("dijkstra full", {"planner": "dijkstra", "connectivity": "full"}),
+                            ("dijkstra extended", {"planner": "dijkstra", "connectivity": "extended"}),
+                            ("fast_marching", {"planner": "fast_marching"}))
+    out: dict[str, list[float]] = {}
+    for label, spec in planners:
+        opts = dict(spec)
+        name = opts.pop("planner")
+        row = []
+        for r in resolutions_deg:
+            plan = get_planner(name, resolution_deg=r, **opts).plan(problem, Budget(time_limit_s))
+            ok = plan.solved and plan.waypoints is not None
+            row.append(float(problem.path_static_cost_exact(plan.waypoints)) if ok else math.nan)
+        out[label] = row
+    return out
+
+
+def run_optima(run_dir: Any, runs: list[Any], df: Any,
+               resolutions_deg: tuple[float, ...] = DEFAULT_RESOLUTIONS_DEG) -> Any:
+    """``optima.csv`` of a finished run: one estimate per problem (scenario x scenario sweep point).
+
+    Problems already in an existing ``optima.csv`` with the same resolutions are not recomputed
+    (a resumed or re-finalised run). The run's best successful path per problem (its
+    ``static_cost``) joins the verified paths. Returns the table (a DataFrame).
+    """
+    from pathlib import Path
+
+    import pandas as pd
+
+    from benchmarks.report.summary import problem_keys, success_mask
+    from benchmarks.scenarios import apply_overrides, problem_from_dict
+    from benchmarks.tables import OPTIMA_COLUMNS, canonical_json, read_table, write_table
+
+    path = Path(run_dir) / "optima.csv"
+    old: dict[str, dict[str, Any]] = {}
+    if path.exists():
+        prev = read_table(path, OPTIMA_COLUMNS)
+        for _, r in prev.iterrows():
+            if json.loads(r["resolutions_deg"]) == [float(x) for x in resolutions_deg]:
+                old[str(r["problem"])] = r.to_dict()
+    by_id = {r.run_id: r for r in runs}
+    keys = problem_keys(df) if len(df) else pd.Series([], dtype="str")
+    ok = success_mask(df) & df["static_cost"].notna() if len(df) else pd.Series([], dtype="bool")
+    rows = []
+    for key in dict.fromkeys(keys):
+        if key in old:
+            rows.append(old[key])
+            continue
+        sel = df[keys == key]
+        spec = by_id.get(sel["run_id"].iloc[0])
+        if spec is None:
+            continue
+        table = apply_overrides(spec.scenario_raw, spec.scenario_overrides, spec.scenario_source)
+        problem = problem_from_dict(table, spec.scenario_source, default_name=spec.scenario)
+        good = sel[ok[sel.index]]
+        known = []
+        if len(good):
+            i = good["static_cost"].astype("float64").idxmin()
+            known.append((f"{good.at[i, 'label']} (run {good.at[i, 'run_id']})", float(good.at[i, "static_cost"])))
+        est = estimate_optimum(problem, resolutions_deg, known_paths=known)
+        sweep = canonical_json({k: v for k, v in spec.scenario_overrides.items()})
+        rows.append(optimum_row(spec.scenario, sweep, key, est))
+    write_table(path, OPTIMA_COLUMNS, rows)
+    return read_table(path, OPTIMA_COLUMNS)
+
+
+def _floats(text: str, what: str) -> list[float]:
+    from benchmarks.errors import LiftbenchError
+
+    try:
+        out = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise LiftbenchError(f"{what}: expected comma-separated degrees, got {text!r}") from None
+    if not out or any(not (x > 0) for x in out):
+        raise LiftbenchError(f"{what}: resolutions must be positive degrees, got {text!r}")
+    return out
+
+
+def cmd_optimum(args: Any) -> int:
+    """``liftbench optimum SCENARIO [--json] [--plot FILE]``."""
+    from benchmarks.errors import LiftbenchError
+    from benchmarks.scenarios import load_scenario
+
+    problem = load_scenario(args.scenario)
+    res = _floats(args.resolutions, "--resolutions")
+    try:
+        est = estimate_optimum(problem, tuple(res), polish=not args.no_polish)
+    except ValueError as exc:
+        raise LiftbenchError(f"--resolutions: {exc}") from None
+    out = est.to_dict()
+    if args.plot:
+        from benchmarks.report.optimum_plot import plot_cost_vs_resolution
+
+        pres = sorted(_floats(args.plot_resolutions, "--plot-resolutions"), reverse=True)
+        series = resolution_series(problem, pres)
+        plot_cost_vs_resolution(args.plot, pres, series, est, title=problem.name)
+        out["figure"] = {"file": str(args.plot), "resolutions_deg": pres, "series": series}
+    if args.json:
+        print(json.dumps(out, indent=2, allow_nan=False, default=lambda v: None))
+        return 0
+    print(f"{problem.name}: continuous optimum of the static objective")
+    for r, u, c in zip(est.resolutions_deg, est.fmm_values, est.fmm_path_costs, strict=True):
+        print(f"  fast marching {r:g} deg: value at start {u:.6g}, its path {c:.6g}")
+    p = "not monotone" if not math.isfinite(est.observed_order) else f"{est.observed_order:.3g}"
+    print(f"  observed order {p}; estimate {est.estimate:.6g} +- {est.error_bar:.4g} "
+          f"({100 * est.error_bar_rel:.2f} %)")
+    print(f"  best verified path {est.best_path_cost:.6g} ({est.best_path_source})")
+    if est.note:
+        print(f"  note: {est.note}")
+    if args.plot:
+        for label, costs in out["figure"]["series"].items():
+            print(f"  {label}: " + ", ".join(f"{r:g} deg {c:.6g}" for r, c in zip(pres, costs, strict=True)))
+        print(f"wrote {args.plot}")
+    return 0
