@@ -1,21 +1,29 @@
 """The reference optimum of a problem: the continuous optimum of the static objective, estimated with an error bar.
 
-The static objective's value function solves an eikonal equation, so ``fast_marching`` (scikit-fmm)
-converges to the continuous optimum as the grid spacing h shrinks, unlike a lattice search
-(whose limit is the lattice metric's optimum, several percent higher). The estimate:
+Two converging families of numbers, both from ``fast_marching`` (scikit-fmm), which, unlike a
+lattice search (whose limit is the lattice metric's optimum, several percent higher), converges
+to the continuous optimum:
 
-1. fast marching at three spacings in a constant ratio r (default 4.5, 3, 2 deg: r = 1.5); u_k
-   is the value function at the start (its multilinear interpolation) on grid k, coarsest first;
-2. the observed order p = ln((u1 - u2) / (u2 - u3)) / ln r (monotone convergence required), and
-   Richardson's extrapolation u* = u3 - (u2 - u3) / (r^p - 1);
-3. the error bar: Roache's grid convergence index on the finest grid,
-   GCI = 1.25 |u3 - u2| / (r^p - 1) (safety factor 1.25 for three grids with an observed order);
-   without monotone convergence, no order is observed: u* = the finest value and the bar is
-   3 x the largest difference (flagged in ``note``);
-4. a bound that holds whatever the extrapolation does: every valid path's exact cost is at
-   least the optimum, so the best verified path (fast marching's finest path polished by
-   ``collocation`` in static mode warm-started from fast marching, or any planner's better
-   valid path in a run) is an upper bound; when it lies below u* - bar the bar is widened to it.
+1. fast marching's value function at the start, u_h, at three spacings in a constant ratio r
+   (default 4.5, 3, 2 deg: r = 1.5);
+2. the exact static cost J_N of fast marching's path polished by ``collocation`` in static
+   mode (warm-started from fast marching at the middle spacing), with N = 25, 50, 100 intervals
+   (r = 2). Each J_N is the cost of a verified path, so an upper bound of the optimum, and its
+   discretisation error is smooth in 1 / N (a polyline of N pieces near a smooth optimal curve).
+
+For each family: the observed order p = ln((x1 - x2) / (x2 - x3)) / ln r (monotone convergence
+required), Richardson's extrapolation x* = x3 - (x2 - x3) / (r^p - 1), and as the error bar
+Roache's grid convergence index GCI = 1.25 |x3 - x2| / (r^p - 1) (safety factor 1.25 for three
+grids with an observed order). Without monotone convergence there is no observed order: the
+finest value, with 3 x the largest difference as its bar (said in ``note``).
+
+The headline estimate is the collocation family's (measured: order ~1.4-1.9, bars 0.02-0.34 %,
+within 0.05 % of an independent L-BFGS optimiser on two-link and thesis-lift), or fast marching's
+when the polish is off or does not converge monotonically. Fast marching's values converge
+erratically (thesis-lift, order 2: 5537, 5435, 5375, 5377 at 6, 3, 2, 1.5 deg, with or without
+the torque masks, so the point source, not the masks, limits them) and stay as a cross-check.
+Whatever the extrapolation does, every verified path is an upper bound: when the best one lies
+below the band, the bar is widened to reach it.
 
 :func:`estimate_optimum` does one problem; :func:`run_optima` all problems of a run
 (``optima.csv``, columns :data:`benchmarks.tables.OPTIMA_COLUMNS`), once each.
@@ -35,6 +43,7 @@ from planners.base import Budget, PlannerError, get_planner
 from planners.problem import Problem
 
 DEFAULT_RESOLUTIONS_DEG = (4.5, 3.0, 2.0)
+POLISH_INTERVALS = (25, 50, 100)
 GCI_SAFETY = 1.25
 
 
@@ -47,12 +56,14 @@ class OptimumEstimate:
         resolutions_deg: fast marching spacings, coarsest first.
         fmm_values: value function at the start on each grid.
         fmm_path_costs: exact static cost of fast marching's path on each grid (nan if it failed).
-        observed_order: p of the Richardson extrapolation (nan when convergence was not monotone).
-        estimate: the extrapolated continuous optimum u*.
-        error_bar: half-width of the band around u* (see the module docstring).
+        fmm_estimate, fmm_error_bar, fmm_order: Richardson on fmm_values (see the module docstring).
+        polish_intervals: collocation N of the polish family; polish_costs: their exact path costs.
+        polish_order: observed order of the polish family (nan: not monotone or not run).
+        method: which family gave ``estimate``: "collocation" or "fast_marching".
+        observed_order: p of that family.
+        estimate: the continuous optimum's estimate; error_bar: the half-width of its band.
         best_path_cost: the best verified path's exact static cost (an upper bound of the optimum).
         best_path_source: which path that is.
-        polished_cost: collocation's polished path cost (nan if not run or failed).
         seconds: wall time of the estimate.
         note: anything the reader must know (fallbacks, widened bar).
         waypoints: the best verified path, (k, n) rad (not written to tables).
@@ -62,12 +73,18 @@ class OptimumEstimate:
     resolutions_deg: list[float]
     fmm_values: list[float]
     fmm_path_costs: list[float]
+    fmm_estimate: float
+    fmm_error_bar: float
+    fmm_order: float
+    polish_intervals: list[int]
+    polish_costs: list[float]
+    polish_order: float
+    method: str
     observed_order: float
     estimate: float
     error_bar: float
     best_path_cost: float
     best_path_source: str
-    polished_cost: float
     seconds: float
     note: str = ""
     waypoints: np.ndarray | None = field(default=None, repr=False)
@@ -76,11 +93,16 @@ class OptimumEstimate:
     def error_bar_rel(self) -> float:
         return self.error_bar / self.estimate if self.estimate > 0 else math.nan
 
+    @property
+    def polished_cost(self) -> float:
+        """The finest polish's cost (nan if none)."""
+        return self.polish_costs[-1] if self.polish_costs else math.nan
+
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d.pop("waypoints")
         d["error_bar_rel"] = self.error_bar_rel
-        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+        return json.loads(json.dumps(d, default=float).replace("NaN", "null").replace("Infinity", "null"))
 
 
 def richardson(values: list[float], ratio: float) -> tuple[float, float, float, str]:
@@ -95,16 +117,24 @@ def richardson(values: list[float], ratio: float) -> tuple[float, float, float, 
     return u3, 3.0 * spread, math.nan, "no monotone convergence: the finest value, bar 3 x the largest difference"
 
 
+def _exact_cost(problem: Problem, plan: Any) -> float:
+    if plan.solved and plan.waypoints is not None and problem.path_valid(plan.waypoints):
+        return float(problem.path_static_cost_exact(plan.waypoints))
+    return math.nan
+
+
 def estimate_optimum(problem: Problem, resolutions_deg: tuple[float, ...] = DEFAULT_RESOLUTIONS_DEG,
                      polish: bool = True, order: int = 2, time_limit_s: float = 300.0,
-                     known_paths: list[tuple[str, float]] | None = None) -> OptimumEstimate:
+                     known_paths: list[tuple[str, float]] | None = None,
+                     polish_intervals: tuple[int, ...] = POLISH_INTERVALS) -> OptimumEstimate:
     """The continuous optimum of ``problem`` with an error bar (see the module docstring).
 
     Args:
-        resolutions_deg: three spacings in a constant ratio, coarsest first (degrees).
-        polish: polish the finest fast marching path with ``collocation`` (static mode).
+        resolutions_deg: three fast marching spacings in a constant ratio, coarsest first (degrees).
+        polish: run the collocation family (else the estimate is fast marching's).
         order: scikit-fmm's stencil order.
         known_paths: (source, exact cost) of other verified paths (e.g. a run's best).
+        polish_intervals: three collocation N in a constant ratio, coarsest first.
     """
     res = [float(r) for r in resolutions_deg]
     if len(res) != 3 or not (res[0] > res[1] > res[2] > 0):
@@ -114,45 +144,56 @@ def estimate_optimum(problem: Problem, resolutions_deg: tuple[float, ...] = DEFA
         raise ValueError(f"resolutions_deg must have a constant ratio, got {res} (ratios {r1:.4g}, {r2:.4g})")
     t0 = time.perf_counter()
     values, costs = [], []
-    best = (math.inf, "", None)
+    best: tuple[float, str, Any] = (math.inf, "", None)
     notes = []
     for r in res:
         plan = get_planner("fast_marching", resolution_deg=r, order=order).plan(problem, Budget(time_limit_s))
         values.append(float(plan.stats.get("u_start", math.nan)))
-        ok = plan.solved and plan.waypoints is not None
-        c = float(problem.path_static_cost_exact(plan.waypoints)) if ok else math.nan
+        c = _exact_cost(problem, plan)
         costs.append(c)
-        if ok and c < best[0]:
+        if c < best[0]:
             best = (c, f"fast_marching@{r:g}deg", plan.waypoints)
         if plan.stats.get("order_fallback"):
             notes.append(f"{r:g} deg: {plan.stats['order_fallback']}")
-    est, bar, p, note = richardson(values, r1)
-    if note:
-        notes.append(note)
-    polished = math.nan
-    if polish and math.isfinite(costs[-1]):
+    f_est, f_bar, f_p, f_note = richardson(values, r1)
+    p_costs: list[float] = []
+    p_est = p_bar = p_p = math.nan
+    p_note = "not run"
+    if polish and math.isfinite(costs[1]):
         try:
-            col = get_planner("collocation", mode="static", warm_start="fast_marching",
-                              warm_start_options={"resolution_deg": res[-1], "order": order},
-                              warm_start_fraction=0.5)
-            plan = col.plan(problem, Budget(time_limit_s))
-            if plan.solved and plan.waypoints is not None and problem.path_valid(plan.waypoints):
-                polished = float(problem.path_static_cost_exact(plan.waypoints))
-                if polished < best[0]:
-                    best = (polished, "collocation static, warm from fast_marching", plan.waypoints)
-            else:
-                notes.append(f"collocation polish: {plan.status.value} {plan.message[:120]}")
+            for N in polish_intervals:
+                col = get_planner("collocation", mode="static", N=int(N), warm_start="fast_marching",
+                                  warm_start_options={"resolution_deg": res[1], "order": order},
+                                  warm_start_fraction=0.5)
+                plan = col.plan(problem, Budget(time_limit_s))
+                c = _exact_cost(problem, plan)
+                p_costs.append(c)
+                if c < best[0]:
+                    best = (c, f"collocation static N={N}, warm from fast_marching@{res[1]:g}deg", plan.waypoints)
+                if not math.isfinite(c):
+                    notes.append(f"collocation N={N}: {plan.status.value} {plan.message[:100]}")
+            p_est, p_bar, p_p, p_note = richardson(p_costs, polish_intervals[1] / polish_intervals[0])
         except PlannerError as exc:  # collocation not installed
             notes.append(f"collocation polish skipped: {exc}")
+    if p_costs and not p_note and math.isfinite(p_est):
+        method, est, bar, p = "collocation", p_est, p_bar, p_p
+    else:
+        method, est, bar, p = "fast_marching", f_est, f_bar, f_p
+        if f_note:
+            notes.append(f"fast marching: {f_note}")
+        if polish and p_note:
+            notes.append(f"collocation family: {p_note}")
     for src, c in known_paths or []:
         if math.isfinite(c) and c < best[0]:
             best = (float(c), src, None)
     if math.isfinite(best[0]) and best[0] < est - bar:
-        notes.append(f"bar widened to the verified path {best[0]:.6g} below the extrapolation")
+        notes.append(f"bar widened to the verified path {best[0]:.6g} below the band")
         bar = est - best[0]
     return OptimumEstimate(problem=problem.name, resolutions_deg=res, fmm_values=values, fmm_path_costs=costs,
-                           observed_order=p, estimate=est, error_bar=bar, best_path_cost=best[0],
-                           best_path_source=best[1], polished_cost=polished,
+                           fmm_estimate=f_est, fmm_error_bar=f_bar, fmm_order=f_p,
+                           polish_intervals=[int(n) for n in polish_intervals] if p_costs else [],
+                           polish_costs=p_costs, polish_order=p_p, method=method, observed_order=p,
+                           estimate=est, error_bar=bar, best_path_cost=best[0], best_path_source=best[1],
                            seconds=time.perf_counter() - t0, note="; ".join(notes), waypoints=best[2])
 
 
@@ -161,9 +202,12 @@ def optimum_row(scenario: str, sweep: str, key: str, e: OptimumEstimate) -> dict
     return {"scenario": scenario, "sweep": sweep, "problem": key,
             "resolutions_deg": json.dumps(e.resolutions_deg), "fmm_values": json.dumps(e.fmm_values),
             "fmm_path_costs": json.dumps([c if math.isfinite(c) else None for c in e.fmm_path_costs]),
-            "observed_order": e.observed_order, "continuous_optimum_static_cost": e.estimate,
+            "fmm_estimate": e.fmm_estimate, "fmm_error_bar": e.fmm_error_bar,
+            "polish_intervals": json.dumps(e.polish_intervals),
+            "polish_costs": json.dumps([c if math.isfinite(c) else None for c in e.polish_costs]),
+            "method": e.method, "observed_order": e.observed_order, "continuous_optimum_static_cost": e.estimate,
             "error_bar": e.error_bar, "error_bar_rel": e.error_bar_rel, "best_path_static_cost": e.best_path_cost,
-            "best_path_source": e.best_path_source, "polished_static_cost": e.polished_cost,
+            "best_path_source": e.best_path_source,
             "seconds": e.seconds, "note": e.note}
 
 
@@ -278,7 +322,10 @@ def cmd_optimum(args: Any) -> int:
     for r, u, c in zip(est.resolutions_deg, est.fmm_values, est.fmm_path_costs, strict=True):
         print(f"  fast marching {r:g} deg: value at start {u:.6g}, its path {c:.6g}")
     p = "not monotone" if not math.isfinite(est.observed_order) else f"{est.observed_order:.3g}"
-    print(f"  observed order {p}; estimate {est.estimate:.6g} +- {est.error_bar:.4g} "
+    for n_, c in zip(est.polish_intervals, est.polish_costs, strict=True):
+        print(f"  collocation static N={n_} (warm from fast marching): path {c:.6g}")
+    print(f"  fast marching extrapolation {est.fmm_estimate:.6g} +- {est.fmm_error_bar:.4g}")
+    print(f"  headline ({est.method}): observed order {p}; estimate {est.estimate:.6g} +- {est.error_bar:.4g} "
           f"({100 * est.error_bar_rel:.2f} %)")
     print(f"  best verified path {est.best_path_cost:.6g} ({est.best_path_source})")
     if est.note:

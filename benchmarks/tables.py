@@ -170,15 +170,19 @@ def _optima_columns() -> dict[str, Column]:
         "resolutions_deg": Column("str", "deg", "JSON list: fast marching grid spacings, coarsest first"),
         "fmm_values": Column("str", unit, "JSON list: fast marching value function at the start on each grid"),
         "fmm_path_costs": Column("str", unit, "JSON list: exact static cost of fast marching's path on each grid"),
-        "observed_order": Column("float64", "", "observed convergence order p of the values (empty: not monotone)"),
-        "continuous_optimum_static_cost": Column("float64", unit, "Richardson extrapolation of the values"),
-        "error_bar": Column("float64", unit, "half-width of the band: grid convergence index 1.25 |u3 - u2| / "
+        "fmm_estimate": Column("float64", unit, "Richardson extrapolation of fmm_values (cross-check)"),
+        "fmm_error_bar": Column("float64", unit, "its grid convergence index"),
+        "polish_intervals": Column("str", "", "JSON list: collocation N of the polish family"),
+        "polish_costs": Column("str", unit, "JSON list: exact static cost of each polished (verified) path"),
+        "method": Column("str", "", "family of the headline estimate: collocation or fast_marching"),
+        "observed_order": Column("float64", "", "observed convergence order p of that family (empty: not monotone)"),
+        "continuous_optimum_static_cost": Column("float64", unit, "Richardson extrapolation of that family"),
+        "error_bar": Column("float64", unit, "half-width of the band: grid convergence index 1.25 |x3 - x2| / "
                                              "(r^p - 1), widened to the best verified path if that is lower"),
         "error_bar_rel": Column("float64", "", "error_bar / continuous_optimum_static_cost"),
         "best_path_static_cost": Column("float64", unit, "exact static cost of the best verified path known "
                                                          "(an upper bound of the optimum)"),
         "best_path_source": Column("str", "", "which path that is"),
-        "polished_static_cost": Column("float64", unit, "collocation (static, warm from fast marching) path cost"),
         "seconds": Column("float64", "s", "wall time of the estimate"),
         "note": Column("str", "", "fallbacks, non-monotone convergence, widened bar"),
     }
