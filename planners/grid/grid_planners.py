@@ -37,6 +37,7 @@ from planners.grid.lattice import (
     LatticeTimeout,
     abstract_bits,
     build_lattice,
+    certify_safe_pairs,
     direction_steps,
     mark_boxes,
 )
@@ -108,11 +109,15 @@ class ModifiedDijkstraOptions(GridOptions):
         corridor: initial half-width of the corridor around the coarse path, in fine cells (>= 1).
         max_widenings: how many times the corridor may be doubled when the fine path
             touches its wall (>= 0).
+        certify: keep doubling the corridor (beyond ``max_widenings``) until the result is
+            certified optimal on the lattice (see :func:`corridor_certificate`), so the cost is
+            always ``dijkstra``'s. False: stop as before and report ``optimality`` honestly.
     """
 
     coarsen: int = 4
     corridor: int = 2
     max_widenings: int = 3
+    certify: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -121,6 +126,8 @@ class ModifiedDijkstraOptions(GridOptions):
             if isinstance(v, bool) or not isinstance(v, int | float) or v != int(v) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
             object.__setattr__(self, name, int(v))
+        if not isinstance(self.certify, bool):
+            raise ValueError(f"certify must be true or false, got {self.certify!r}")
 
 
 # ----------------------------------------------------------------------------- shared pipeline
@@ -502,6 +509,93 @@ class AStarPlanner(_LatticePlanner):
 # ----------------------------------------------------------------------------- modified dijkstra
 
 
+def relaxed_lattice(fine: Lattice, deadline: float | None = None) -> Lattice:
+    """A relaxation of ``fine`` evaluated everywhere without motion checks: edges between all valid neighbours.
+
+    Nodes: ``fine``'s where evaluated, else valid by ``problem.is_valid`` (torques, bounds,
+    obstacles; the stock problem's batched path); edges: every pair of valid neighbours, no
+    motion check. Every valid edge of ``fine`` is an edge here, with the same cost, so shortest
+    paths here are lower bounds of those of ``fine``.
+    """
+    p = fine.problem
+    rl = build_lattice(p, fine.resolution_rad, fine.connectivity, evaluate=False)
+    own = type(p).is_valid is Problem.is_valid and type(p).static_cost_rate is Problem.static_cost_rate
+    todo = np.flatnonzero(fine.evaluated == 0)
+    done = fine.evaluated == 1
+    rl.valid[done] = fine.valid[done]
+    rl.rate[done] = fine.rate[done]
+    for a in range(0, todo.size, NODE_CHUNK):
+        if deadline is not None and time.perf_counter() > deadline:
+            raise LatticeTimeout
+        idx = todo[a:a + NODE_CHUNK]
+        q = rl.config(idx)
+        if own:
+            tau = p.arm.static_torques(q)
+            clear = p.link_clearances(q, depth=False) if p.obstacles else None
+            ok = np.asarray(p.valid_from(q, tau, clear), dtype=bool)
+            rate = p.cost_rate_from(tau)
+        else:
+            ok = np.asarray(p.is_valid(q), dtype=bool)
+            rate = p.static_cost_rate(q)
+        rl.valid[idx] = ok
+        rl.rate[idx] = np.where(ok, rate, 0.0)
+    rl.evaluated[:] = 1
+    D = len(rl.steps)
+    certify_safe_pairs(rl, rl.valid.astype(bool), (np.arange(D) >= D // 2).astype(np.uint8))
+    return rl
+
+
+@dataclass
+class CorridorBound:
+    """Lower bounds, from both ends, of any lattice path through a node (see :func:`corridor_certificate`).
+
+    Attributes:
+        through: (N,) h_start(v) + h_goal(v): shortest costs on the relaxed lattice from the start
+            node and from the goal node.
+        seconds: time to build it.
+    """
+
+    through: np.ndarray
+    seconds: float
+
+
+def corridor_bound(fine: Lattice, s0: int, g0: int, deadline: float | None = None) -> CorridorBound:
+    """Exhaustive Dijkstras on :func:`relaxed_lattice` from the start and the goal node, summed.
+
+    The projection heuristics of both ends (the cheaper bound) certified none of 19 random
+    cluttered two-link problems at 4 deg: a projection of a 2-D lattice onto a line forgets
+    almost everything. The exact relaxed costs are far tighter, for two searches without
+    motion checks.
+    """
+    t0 = time.perf_counter()
+    rl = relaxed_lattice(fine, deadline)
+    g = rl.graph()
+    hs = search(g, s0, -1, deadline=deadline)
+    hg = search(g, g0, -1, deadline=deadline)
+    if "timeout" in (hs.status, hg.status):
+        raise LatticeTimeout
+    through = hs.g + hg.g
+    through[rl.valid == 0] = np.inf
+    return CorridorBound(through=through, seconds=time.perf_counter() - t0)
+
+
+def corridor_certificate(bound: CorridorBound, allowed: np.ndarray | None, found: float,
+                         start_cost: float) -> tuple[bool, float]:
+    """Is the corridor's shortest path (cost ``found``, start connector included) optimal on the lattice?
+
+    A lattice path that is not inside the corridor visits a node v outside it; its cost from
+    the start node is at least h_start(v) + h_goal(v) (shortest costs on the relaxed lattice,
+    whose paths cost at most those of the real one; edge costs are symmetric).
+    So if start_cost + min over v outside of that sum >= found, no path leaving the corridor is
+    cheaper. Returns (certified, that lower bound; inf when nothing lies outside).
+    """
+    if allowed is None:
+        return True, math.inf
+    out = bound.through[np.asarray(allowed) == 0]
+    lb = float(out.min()) + start_cost if out.size else math.inf
+    return bool(lb >= found), lb
+
+
 def _raster(points: np.ndarray) -> np.ndarray:
     """Lattice cells on the polyline through integer points ((k, n)), as unique (m, n) coordinates."""
     cells = [points[:1]]
@@ -533,9 +627,12 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
        whenever ``dijkstra`` does.
 
     The corridor is a subgraph of the fine lattice, so the cost is never below
-    ``dijkstra``'s; it equals it when the last stage covered the whole lattice. Whether it
-    is optimal otherwise is the research question: the benchmark reports the gap.
-    Expansions are summed over all stages.
+    ``dijkstra``'s; it equals it when the last stage covered the whole lattice. Otherwise
+    ``stats["optimality"]`` says whether it is certified optimal on the lattice
+    ("certified") or not ("unverified"), by :func:`corridor_certificate` (a lower bound on
+    every path leaving the corridor, from shortest costs on a relaxed lattice from both ends).
+    With ``certify = true`` the corridor keeps doubling until certified, so the cost is
+    ``dijkstra``'s. Expansions are summed over all stages.
     """
 
     name = "modified_dijkstra"
@@ -612,6 +709,33 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
                     break
                 w = min(2 * w, whole)
                 widenings += 1
+        optimality = "unverified"
+        bound_lb = math.nan
+        cert_time = 0.0
+        if res is not None and res.found:
+            if w >= whole:
+                optimality = "certified"
+            else:
+                bound = corridor_bound(fine, ends.s0, ends.g0, deadline)
+                cert_time = bound.seconds
+                ok_cert, bound_lb = corridor_certificate(bound, allowed, res.cost, ends.start_cost)
+                while not ok_cert and o.certify and w < whole:
+                    w = min(2 * w, whole)
+                    widenings += 1
+                    allowed = np.zeros(N, np.uint8)
+                    if w >= whole:
+                        allowed[:] = 1
+                    else:
+                        mark_boxes(shape, cells, w, allowed)
+                    region = np.flatnonzero(allowed)
+                    fine.evaluate(region, deadline=deadline)
+                    res = _run_search(fine, ends, budget, deadline, allowed=None if w >= whole else allowed)
+                    add("certify", res, ends.goal_cost, width=w, nodes=int(region.size))
+                    if not res.found:
+                        break
+                    ok_cert, bound_lb = corridor_certificate(bound, None if w >= whole else allowed, res.cost,
+                                                             ends.start_cost)
+                optimality = "certified" if ok_cert and res.found else "unverified"
         if res is None or not (res.found or res.status in ("timeout", "limit")):
             # no coarse path, or no path inside the widest corridor: the whole fine lattice
             fine.evaluate(None, deadline=deadline)
@@ -619,11 +743,14 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
             res = _run_search(fine, ends, budget, deadline)
             add("whole", res, ends.goal_cost, width=w, nodes=N)
             touched = False
+            optimality = "certified" if res.found else "unverified"
         fine.release_build_arrays()
         build_time += fine.stats.get("build_time_s", 0.0)
         stats = {**totals, "search_bytes": res.search_bytes, **_lattice_stats(fine),
                  "stages": len(stages), "stage_log": stages, "corridor_width": int(w),
                  "widenings": widenings, "whole_lattice": bool(w >= whole), "touched_wall": touched,
+                 "optimality": optimality, "certificate_lower_bound": bound_lb,
+                 "certificate_time_s": cert_time, "certify": o.certify,
                  "coarse_resolution_deg": float(o.resolution_deg * o.coarsen),
                  "build_time_s": build_time, "search_time_s": search_time,
                  "total_time_s": time.perf_counter() - t0}

@@ -293,7 +293,7 @@ class Lattice:
             safe = self.valid.astype(bool) & np.all(tm > 0.5 * tB.max(axis=0), axis=1)
             if use_clear:
                 safe &= np.all(cm > 0.5 * cD.max(axis=0), axis=1)
-            ncert = _certify_safe_pairs(self, safe, forward)
+            ncert = certify_safe_pairs(self, safe, forward)
             unsafe = (self.valid.astype(bool) & ~safe)
             todo = np.flatnonzero(unsafe)
             is_new = unsafe.astype(np.uint8)
@@ -438,7 +438,7 @@ def build_lattice(
     return lat
 
 
-def _certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> int:
+def certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> int:
     """Set the edge bits of every neighbouring pair of safe nodes (numpy slices per direction)."""
     shape = lat.shape
     s3 = safe.reshape(shape)
