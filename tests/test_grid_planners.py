@@ -284,14 +284,67 @@ def test_modified_dijkstra_on_every_shipped_scenario(name):
     assert m.stats["expanded"] < d.stats["expanded"]
     assert m.stats["stages"] >= 2 and m.stats["corridor_width"] >= 2
     assert sum(s["expanded"] for s in m.stats["stage_log"]) == m.stats["expanded"]
-    # what is guaranteed: the corridor is a subgraph of the lattice, so never below Dijkstra's cost,
-    # and exactly Dijkstra's when the last stage covered the whole lattice
+    # the corridor is a subgraph of the lattice: never below Dijkstra's cost, and Dijkstra's when
+    # the last stage covered the whole lattice or the certificate holds
     assert m.cost >= d.cost * (1 - 1e-12)
-    if m.stats["whole_lattice"]:
+    assert m.stats["optimality"] in ("certified", "unverified")
+    if m.stats["whole_lattice"] or m.stats["optimality"] == "certified":
         assert m.cost == pytest.approx(d.cost, rel=1e-12)
-    # beyond that nothing is guaranteed (shelf at 10 deg: +5.6 %, the coarse path takes another route)
-    assert np.isfinite(m.cost)
+    else:  # unverified means the lower bound on leaving the corridor is below the found cost
+        assert m.stats["certificate_lower_bound"] < m.cost
+    # plan.cost is the trapezoid sum over its own polyline (recomputed here from the cost rate)
+    w = m.waypoints
+    c = problem.static_cost_rate(w)
+    assert m.cost == pytest.approx(float(np.sum(0.5 * (c[1:] + c[:-1]) * np.linalg.norm(np.diff(w, axis=0), axis=1))),
+                                   rel=1e-9)
     assert m.stats["stage_log"][-1]["cost"] == pytest.approx(m.cost, rel=1e-12)
+    # certify=true always reaches Dijkstra's cost (scipy's, by test_shipped_scenarios_equal_scipy_on_dense_edges)
+    mc = get_planner("modified_dijkstra", resolution_deg=res, certify=True).plan(problem)
+    assert mc.stats["optimality"] == "certified"
+    assert mc.cost == pytest.approx(d.cost, rel=1e-12)
+
+
+@pytest.mark.parametrize("name", ["two-link", "thesis-lift"])
+def test_modified_dijkstra_at_the_default_resolution_small(name):
+    """The defaults (5 deg, coarsen 4, corridor 2) on the two small scenarios, in the default suite."""
+    problem = load_scenario(name)
+    d = get_planner("dijkstra").plan(problem)
+    m = get_planner("modified_dijkstra").plan(problem)
+    assert m.status is PlanStatus.EXACT and problem.path_valid(m.waypoints)
+    assert m.stats["expanded"] < d.stats["expanded"]
+    assert m.cost >= d.cost * (1 - 1e-12)
+    if m.stats["optimality"] == "certified":
+        assert m.cost == pytest.approx(d.cost, rel=1e-12)
+
+
+def random_cluttered_two_link(seed: int):
+    from benchmarks.perf.optimality import random_cluttered_problem
+
+    return random_cluttered_problem(seed, "two-link")
+
+
+def test_modified_dijkstra_certify_equals_dijkstra_on_a_hundred_cluttered_problems():
+    seen_unverified_suboptimal = 0
+    solved = 0
+    for seed in range(100):
+        p = random_cluttered_two_link(seed)
+        d = get_planner("dijkstra", resolution_deg=6).plan(p)
+        m = get_planner("modified_dijkstra", resolution_deg=6, coarsen=3, corridor=1, max_widenings=0).plan(p)
+        mc = get_planner("modified_dijkstra", resolution_deg=6, coarsen=3, corridor=1, max_widenings=0,
+                         certify=True).plan(p)
+        assert mc.solved == d.solved == m.solved or not d.solved
+        if not d.solved:
+            continue
+        solved += 1
+        assert mc.cost == pytest.approx(d.cost, rel=1e-12)
+        assert mc.stats["optimality"] == "certified"
+        if m.stats["optimality"] == "certified":  # soundness: a certified corridor is optimal
+            assert m.cost == pytest.approx(d.cost, rel=1e-12)
+        if m.cost > d.cost * (1 + 1e-9):
+            assert m.stats["optimality"] == "unverified"
+            seen_unverified_suboptimal += 1
+    assert solved >= 50
+    assert seen_unverified_suboptimal >= 1  # the case exists, and is reported unverified
 
 
 def test_modified_dijkstra_with_a_whole_lattice_corridor_is_dijkstra():

@@ -263,7 +263,9 @@ def perf_grid(quick: bool = False) -> list[dict]:
                          "gap_to_dijkstra": p2.cost / plan.cost - 1.0,
                          "corridor_width": p2.stats.get("corridor_width"),
                          "stages": p2.stats.get("stages")})
-    return rows + scaling_fits(rows)
+    from benchmarks.perf.optimality import perf_optimality
+
+    return rows + scaling_fits(rows) + perf_optimality(quick)
 
 
 def _per_s(count: Any, seconds: Any) -> float | None:
@@ -377,6 +379,16 @@ def _format_grid(rows: list[dict]) -> str:
             ratio = _fmt(r.get("expansion_ratio_vs_dijkstra"))
             lines.append(f"    {r['case']}: {r['implementation']} expands {ratio}x fewer nodes than dijkstra, "
                          f"gap {_fmt(r.get('gap_to_dijkstra'))}")
+    opt = [r for r in rows if "gap_to_continuous_optimum" in r or r["implementation"] == "continuous-optimum"]
+    if opt:
+        lines.append("  against the continuous optimum (exact static cost of each path; time / dijkstra full):")
+        for r in opt:
+            if r["implementation"] == "continuous-optimum":
+                lines.append(f"    {r['case']}: estimate {_fmt(r.get('cost'))} +- {_fmt(r.get('error_bar_rel'))} "
+                             f"(relative, {r.get('method')})")
+            else:
+                lines.append(f"    {r['case']}: {r['implementation']} gap {_fmt(r.get('gap_to_continuous_optimum'))}"
+                             f", time ratio {_fmt(r.get('time_ratio_vs_dijkstra_full'))}")
     if fits:
         lines.append("  fitted exponent k of total time ~ nodes^k (log-log least squares over "
                      + ", ".join(f"{x:g}" for x in fits[0]["resolutions_deg"]) + " deg):")

@@ -84,3 +84,41 @@ def certificate_study(n: int = 100, resolution_deg: float = 4.0, scenario: str =
             "median_time_modified_certify_s": med("t_c"), "median_certificate_time_s": med("t_cert"),
             "median_expanded_dijkstra": med("exp_d"), "median_expanded_modified": med("exp_m"),
             "median_expanded_modified_certify": med("exp_c")}
+
+
+def perf_optimality(quick: bool = False, resolution_deg: float = 2.0) -> list[dict]:
+    """Rows of the grid section against the continuous optimum, on every shipped scenario (skipped with --quick).
+
+    Per scenario: the estimate (:func:`benchmarks.optimum.estimate_optimum`) with its relative
+    error bar, and ``dijkstra`` full, ``dijkstra`` extended and ``fast_marching`` at
+    ``resolution_deg``: time, exact static cost of the path, gap to the estimate, and time
+    relative to ``dijkstra`` full measured in the same run.
+    """
+    if quick:
+        return []
+    from benchmarks.optimum import estimate_optimum
+    from benchmarks.scenarios import list_scenarios, load_scenario
+    from planners.grid.lattice import warmup
+
+    warmup()
+    rows: list[dict] = []
+    for name in list_scenarios():
+        p = load_scenario(name)
+        case = f"{name}@{resolution_deg:g}deg"
+        est = estimate_optimum(p)
+        rows.append({"section": "grid", "case": case, "implementation": "continuous-optimum",
+                     "cost": est.estimate, "error_bar_rel": est.error_bar_rel, "method": est.method,
+                     "total_time_s": est.seconds, "best_path_cost": est.best_path_cost})
+        ref_t = None
+        for impl, planner, opts in (("dijkstra-full", "dijkstra", {"connectivity": "full"}),
+                                    ("dijkstra-extended", "dijkstra", {"connectivity": "extended"}),
+                                    ("fast_marching", "fast_marching", {})):
+            t0 = time.perf_counter()
+            plan = get_planner(planner, resolution_deg=resolution_deg, **opts).plan(p, Budget(600))
+            t = time.perf_counter() - t0
+            cost = float(p.path_static_cost_exact(plan.waypoints)) if plan.solved else math.nan
+            ref_t = t if impl == "dijkstra-full" else ref_t
+            rows.append({"section": "grid", "case": case, "implementation": impl, "status": plan.status.value,
+                         "cost": cost, "total_time_s": t, "gap_to_continuous_optimum": cost / est.estimate - 1,
+                         "time_ratio_vs_dijkstra_full": t / ref_t if ref_t else None})
+    return rows

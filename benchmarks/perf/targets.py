@@ -60,6 +60,24 @@ def perf_targets(rows: list[dict]) -> list[dict]:
     add("grid", "modified_dijkstra expansions: dijkstra / modified @2deg", md2.get("expansion_ratio_vs_dijkstra"),
         ">=", 10.0, f"gap to dijkstra {_fmt(md2.get('gap_to_dijkstra'))}", need2)
 
+    for r in rows:  # against the continuous optimum, every shipped scenario (perf_optimality)
+        if r.get("section") != "grid":
+            continue
+        impl, case = r.get("implementation"), r.get("case", "")
+        if impl == "continuous-optimum":
+            add("grid", f"continuous optimum error bar, relative ({case})", r.get("error_bar_rel"), "<=", 0.005,
+                f"estimate {_fmt(r.get('cost'))} by {r.get('method')}")
+        elif impl == "fast_marching" and case.endswith("@2deg"):
+            add("grid", f"fast_marching gap to the continuous optimum ({case})", r.get("gap_to_continuous_optimum"),
+                "<=", 0.01, r.get("status") or "")
+            add("grid", f"fast_marching time / dijkstra full ({case})", r.get("time_ratio_vs_dijkstra_full"), "<=",
+                1.0, f"{_fmt(r.get('total_time_s'))} s")
+        elif impl == "dijkstra-extended" and case.endswith("@2deg"):
+            add("grid", f"dijkstra extended gap to the continuous optimum ({case})",
+                r.get("gap_to_continuous_optimum"), "<=", 0.02, r.get("status") or "")
+            add("grid", f"dijkstra extended time / dijkstra full ({case})", r.get("time_ratio_vs_dijkstra_full"), "<=",
+                3.0, f"{_fmt(r.get('total_time_s'))} s")
+
     st = [r for r in rows if r.get("section") == "dynamics" and r.get("case") == "static_torques"
           and r.get("ratio") is not None and math.isfinite(r["ratio"])]
     worst = min(st, key=lambda r: r["ratio"]) if st else {}

@@ -21,9 +21,11 @@ a smaller floor, 1e-9, made scikit-fmm leave the start's node unreached on two-l
 
 Path. From the start, steps of ``step_fraction`` x h against the gradient of u (second-order
 Runge-Kutta on the normalised field), the gradient being interpolated (multilinear) from
-finite differences over valid nodes only (one-sided next to a mask). The descent stops
-within 1.5 h of the goal and is joined to it by a straight segment, so the path starts and
-ends exactly at the start and goal. The path is then checked with ``problem.path_valid`` and
+finite differences over valid nodes only (one-sided next to a mask); a step that does not
+lower u is halved (up to 5 times). The descent stops within 1.5 h of the goal, or when it
+stalls within 4 h of it (the source's neighbourhood, where scikit-fmm's gradient is poorest:
+two-link at 6 deg oscillated there), and is joined to it by a straight segment, so the path
+starts and ends exactly at the start and goal. The path is then checked with ``problem.path_valid`` and
 costed with the exact closed form (``problem.path_static_cost_exact``); the status is exact
 only when it is valid. When the gradient path cuts a corner of the valid set (shelf at 2 deg),
 the planner falls back to a descent from node to neighbouring node of least u, each move
@@ -264,6 +266,7 @@ def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
     length_bound = 4.0 * u0 / max(field_.stats.get("rate_floor", 1e-12), 1e-300)
     max_steps = int(min(length_bound / step, 50 * sum(field_.shape) / step_fraction)) + 10
     lo, hi = np.asarray(problem.q_min, float), np.asarray(problem.q_max, float)
+    u_cur = u0
     for it in range(max_steps):
         if np.linalg.norm(q - goal) <= 1.5 * h:
             break
@@ -272,10 +275,20 @@ def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
         d1 = desc.direction(q)
         if d1 is None:
             return None, f"the descent met no defined gradient at {np.round(np.rad2deg(q), 3).tolist()} deg"
-        mid = np.clip(q + 0.5 * step * d1, lo, hi)
-        d2 = desc.direction(mid)
-        d = d2 if d2 is not None else d1
-        q = np.clip(q + step * d, lo, hi)
+        s_ = step
+        for _ in range(5):  # u must decrease: halve the step when it does not (a kink, or near the source)
+            mid = np.clip(q + 0.5 * s_ * d1, lo, hi)
+            d2 = desc.direction(mid)
+            qn = np.clip(q + s_ * (d2 if d2 is not None else d1), lo, hi)
+            u_new = field_.value(qn)
+            if u_new < u_cur:
+                break
+            s_ *= 0.5
+        else:
+            if np.linalg.norm(q - goal) <= 4.0 * h:
+                break  # stalled in the source's neighbourhood, where u is least accurate: join straight
+            return None, f"the descent stalled at {np.round(np.rad2deg(q), 3).tolist()} deg (u stops decreasing)"
+        q, u_cur = qn, u_new
         pts.append(q.copy())
     else:
         return None, f"the descent did not reach the goal within {max_steps} steps"

@@ -415,6 +415,11 @@ def build_lattice(
         raise ValueError("edge_check='lipschitz' needs a stock Problem with circle/box/floor obstacles")
     elif edge_check not in ("lipschitz", "dense"):
         raise ValueError(f"edge_check must be 'auto', 'lipschitz' or 'dense', got {edge_check!r}")
+    if edge_cost_kind(connectivity) == "exact" and isinstance(problem, Problem) and (
+            type(problem).static_cost_rate is not Problem.static_cost_rate
+            or type(problem).cost_rate_from is not Problem.cost_rate_from):
+        raise ValueError(f"connectivity {connectivity!r} costs edges by the closed form of the stock static "
+                         f"objective; {type(problem).__name__} overrides the cost rate")
     t0 = time.perf_counter()
     shape = lattice_shape(problem.q_min, problem.q_max, resolution_rad)
     N = int(np.prod(shape, dtype=np.int64))
