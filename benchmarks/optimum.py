@@ -7,7 +7,8 @@ to the continuous optimum:
 1. fast marching's value function at the start, u_h, at three spacings in a constant ratio r
    (default 4.5, 3, 2 deg: r = 1.5);
 2. the exact static cost J_N of fast marching's path polished by ``collocation`` in static
-   mode (warm-started from fast marching at the middle spacing), with N = 25, 50, 100 intervals
+   mode (warm-started from fast marching at the middle spacing, or another whose path is valid),
+   with N = 25, 50, 100 intervals
    (r = 2). Each J_N is the cost of a verified path, so an upper bound of the optimum, and its
    discretisation error is smooth in 1 / N (a polyline of N pieces near a smooth optimal curve).
 
@@ -43,6 +44,9 @@ from planners.base import Budget, PlannerError, get_planner
 from planners.problem import Problem
 
 DEFAULT_RESOLUTIONS_DEG = (4.5, 3.0, 2.0)
+# in a run (optima.csv), coarser: fast marching is the cross-check and the warm start there, and the
+# headline comes from the collocation family; keeps the default suite's extra time small
+RUN_RESOLUTIONS_DEG = (6.0, 4.0, 8.0 / 3.0)
 POLISH_INTERVALS = (25, 50, 100)
 GCI_SAFETY = 1.25
 
@@ -159,17 +163,20 @@ def estimate_optimum(problem: Problem, resolutions_deg: tuple[float, ...] = DEFA
     p_costs: list[float] = []
     p_est = p_bar = p_p = math.nan
     p_note = "not run"
-    if polish and math.isfinite(costs[1]):
+    warm = next((res[i] for i in (1, 2, 0) if math.isfinite(costs[i])), None)  # a grid whose path is valid
+    if polish and warm is None:
+        p_note = "no fast marching path to warm-start from"
+    if polish and warm is not None:
         try:
             for N in polish_intervals:
                 col = get_planner("collocation", mode="static", N=int(N), warm_start="fast_marching",
-                                  warm_start_options={"resolution_deg": res[1], "order": order},
+                                  warm_start_options={"resolution_deg": warm, "order": order},
                                   warm_start_fraction=0.5)
                 plan = col.plan(problem, Budget(time_limit_s))
                 c = _exact_cost(problem, plan)
                 p_costs.append(c)
                 if c < best[0]:
-                    best = (c, f"collocation static N={N}, warm from fast_marching@{res[1]:g}deg", plan.waypoints)
+                    best = (c, f"collocation static N={N}, warm from fast_marching@{warm:g}deg", plan.waypoints)
                 if not math.isfinite(c):
                     notes.append(f"collocation N={N}: {plan.status.value} {plan.message[:100]}")
             p_est, p_bar, p_p, p_note = richardson(p_costs, polish_intervals[1] / polish_intervals[0])
@@ -236,7 +243,7 @@ def resolution_series(problem: Problem, resolutions_deg: list[float],
 
 
 def run_optima(run_dir: Any, runs: list[Any], df: Any,
-               resolutions_deg: tuple[float, ...] = DEFAULT_RESOLUTIONS_DEG) -> Any:
+               resolutions_deg: tuple[float, ...] = RUN_RESOLUTIONS_DEG) -> Any:
     """``optima.csv`` of a finished run: one estimate per problem (scenario x scenario sweep point).
 
     Problems already in an existing ``optima.csv`` with the same resolutions are not recomputed

@@ -21,13 +21,14 @@ a smaller floor, 1e-9, made scikit-fmm leave the start's node unreached on two-l
 
 Path. From the start, steps of ``step_fraction`` x h against the gradient of u (second-order
 Runge-Kutta on the normalised field), the gradient being interpolated (multilinear) from
-finite differences over valid nodes only (one-sided next to a mask); a step that does not
-lower u is halved (up to 5 times). The descent stops within 1.5 h of the goal, or when it
-stalls within 4 h of it (the source's neighbourhood, where scikit-fmm's gradient is poorest:
-two-link at 6 deg oscillated there), and is joined to it by a straight segment, so the path
-starts and ends exactly at the start and goal. The path is then checked with ``problem.path_valid`` and
-costed with the exact closed form (``problem.path_static_cost_exact``); the status is exact
-only when it is valid. When the gradient path cuts a corner of the valid set (shelf at 2 deg),
+finite differences over valid nodes only (one-sided next to a mask). The descent stops within
+1.5 h of the goal, or when it stalls within 4 h of it: the source's neighbourhood, where
+scikit-fmm's gradient is poorest (two-link at 6 deg oscillated there); a step there that does
+not lower u is halved up to 5 times (far from the goal u can be flat where c ~ 0, so no such
+test). It is joined to the goal by a straight segment, so the path starts and ends exactly
+at the start and goal. The path is then checked with ``problem.path_valid`` and costed
+with the exact closed form (``problem.path_static_cost_exact``); the status is exact only
+when it is valid. When the gradient path cuts a corner of the valid set (shelf at 2 deg),
 the planner falls back to a descent from node to neighbouring node of least u, each move
 checked (:func:`descend_on_nodes`, ``stats["descent"] = "nodes"``).
 
@@ -275,19 +276,18 @@ def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
         d1 = desc.direction(q)
         if d1 is None:
             return None, f"the descent met no defined gradient at {np.round(np.rad2deg(q), 3).tolist()} deg"
+        near = np.linalg.norm(q - goal) <= 4.0 * h
         s_ = step
-        for _ in range(5):  # u must decrease: halve the step when it does not (a kink, or near the source)
+        for _ in range(5 if near else 1):
             mid = np.clip(q + 0.5 * s_ * d1, lo, hi)
             d2 = desc.direction(mid)
             qn = np.clip(q + s_ * (d2 if d2 is not None else d1), lo, hi)
             u_new = field_.value(qn)
-            if u_new < u_cur:
+            if not near or u_new < u_cur:
                 break
-            s_ *= 0.5
+            s_ *= 0.5  # near the source u must decrease: halve the step when it does not
         else:
-            if np.linalg.norm(q - goal) <= 4.0 * h:
-                break  # stalled in the source's neighbourhood, where u is least accurate: join straight
-            return None, f"the descent stalled at {np.round(np.rad2deg(q), 3).tolist()} deg (u stops decreasing)"
+            break  # stalled in the source's neighbourhood, where u is least accurate: join straight
         q, u_cur = qn, u_new
         pts.append(q.copy())
     else:
