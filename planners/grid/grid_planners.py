@@ -34,10 +34,12 @@ import numpy as np
 from planners.base import Budget, Plan, Planner, PlannerOptions, PlanStatus, register_planner
 from planners.grid.lattice import (
     CONNECTIVITIES,
+    NODE_CHUNK,
     Lattice,
     LatticeTimeout,
     abstract_bits,
     build_lattice,
+    certify_safe_pairs,
     direction_steps,
     mark_boxes,
 )
@@ -56,7 +58,9 @@ class GridOptions(PlannerOptions):
 
     Attributes:
         resolution_deg: lattice spacing on every joint, degrees (> 0).
-        connectivity: "full" (all 3^n - 1 neighbours, 26 in 3-D) or "axis" (the 2n axis neighbours).
+        connectivity: "full" (all 3^n - 1 neighbours, 26 in 3-D, trapezoid edge costs), "axis" (the 2n
+            axis neighbours) or "extended" (every primitive step in {-2..2}^n, 98 in 3-D, with the exact
+            closed-form edge cost; see :func:`planners.grid.lattice.direction_steps`).
     """
 
     resolution_deg: float = 5.0
@@ -107,11 +111,15 @@ class ModifiedDijkstraOptions(GridOptions):
         corridor: initial half-width of the corridor around the coarse path, in fine cells (>= 1).
         max_widenings: how many times the corridor may be doubled when the fine path
             touches its wall (>= 0).
+        certify: keep doubling the corridor (beyond ``max_widenings``) until the result is
+            certified optimal on the lattice (see :func:`corridor_certificate`), so the cost is
+            always ``dijkstra``'s. False: stop as before and report ``optimality`` honestly.
     """
 
     coarsen: int = 4
     corridor: int = 2
     max_widenings: int = 3
+    certify: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -120,6 +128,8 @@ class ModifiedDijkstraOptions(GridOptions):
             if isinstance(v, bool) or not isinstance(v, int | float) or v != int(v) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
             object.__setattr__(self, name, int(v))
+        if not isinstance(self.certify, bool):
+            raise ValueError(f"certify must be true or false, got {self.certify!r}")
 
 
 # ----------------------------------------------------------------------------- shared pipeline
@@ -139,7 +149,8 @@ class _Ends:
 
     Attributes:
         starts, goals: (k,) node indices joined to the start / goal.
-        start_costs, goal_costs: (k,) connector costs, the trapezoid 0.5 (c(q) + c(node)) ||q - node||.
+        start_costs, goal_costs: (k,) connector costs by the lattice's edge rule
+            (``Lattice.segment_cost``: trapezoid, or exact for "extended").
         s0, g0: the nearest of them (for corridors and heuristics that want one node).
     """
 
@@ -158,13 +169,6 @@ class _Ends:
 
     def goal_cost_of(self, node: int) -> float:
         return float(self.goal_costs[np.flatnonzero(self.goals == node)[0]])
-
-
-def _trapezoid(problem: Problem, qa: np.ndarray, qb: np.ndarray) -> np.ndarray:
-    """One-piece trapezoid cost of segments qa -> qb, the lattice's edge rule; (..., n) -> (...)."""
-    qa, qb = np.broadcast_arrays(np.asarray(qa, dtype=float), np.asarray(qb, dtype=float))
-    ca, cb = problem.static_cost_rate(qa), problem.static_cost_rate(qb)
-    return 0.5 * (ca + cb) * np.linalg.norm(qb - qa, axis=-1)
 
 
 def neighbourhood_nodes(lat: Lattice, q: np.ndarray) -> np.ndarray:
@@ -212,7 +216,7 @@ def _connect(problem: Problem, lat: Lattice, deadline: float | None) -> _Ends:
                     f"certified valid motion" + (f" ({why})" if why else ""),
                 )
             cand = np.array([node], dtype=np.int64)
-        out.append((cand, np.asarray(_trapezoid(problem, q, lat.config(cand)), dtype=float).reshape(-1)))
+        out.append((cand, np.asarray(lat.segment_cost(q, lat.config(cand)), dtype=float).reshape(-1)))
     return _Ends(out[0][0], out[0][1], out[1][0], out[1][1])
 
 
@@ -348,6 +352,9 @@ def block_abstraction(lat: Lattice, block: tuple[int, ...]) -> tuple[StrideGraph
     if np.any(blk < 1):
         raise ValueError(f"block sizes must be >= 1, got {block}")
     ashape = tuple(int(x) for x in -(-shape // blk))
+    exact = lat.edge_cost == "exact"
+    if exact:
+        return _projection_of_exact(lat, blk, ashape)
     # abstract node rate: min over each block (padded with inf)
     rv = np.where(lat.valid == 1, lat.rate, np.inf).reshape(lat.shape)
     pad = [(0, int(a * b - m)) for a, b, m in zip(ashape, blk, shape, strict=True)]
@@ -383,6 +390,71 @@ def block_abstraction(lat: Lattice, block: tuple[int, ...]) -> tuple[StrideGraph
                       tmap, abits)
     astrides = np.array([int(np.prod(ashape[i + 1:])) for i in range(lat.n)], dtype=np.int64)
     # abstract nodes near the upper border may have neighbours outside: never set (no fine edge leads there)
+    graph = StrideGraph(np.where(np.isfinite(arate), arate, 0.0), abits, asteps @ astrides,
+                        np.linalg.norm(asteps, axis=1) * lat.resolution_rad)
+    return graph, ashape
+
+
+def lower_rates(lat: Lattice) -> np.ndarray:
+    """l(v) <= c(q) for every q with |q_a - q_v,a| <= delta on every axis; (N,), inf at invalid nodes.
+
+    Such a box holds the first half of every edge of the extended stencil (|step_a| <= 2) out of
+    v, so an edge's exact cost is at least 0.5 (l(v) + l(u)) times its length. In the box,
+    |phi_j - phi_j(v)| <= (j + 1) delta, so |tau_i(q) - tau_i(v)| <= R_i = delta sum_{j >= i} |k_j| (j + 1)
+    (tau_i = sum_{j >= i} k_j cos phi_j) and c(q) >= sum_i w_i^2 max(0, |tau_i(v)| - R_i)^2 + length weight;
+    scaled by 1 - 1e-9 so that rounding cannot make it exceed the closed form.
+    """
+    p = lat.problem
+    k = np.abs(np.asarray(p.arm.gravity_coefficients(), float))
+    n = lat.n
+    R = np.array([lat.resolution_rad * sum(k[j] * (j + 1) for j in range(i, n)) for i in range(n)]) * (1 + 1e-9)
+    out = np.full(lat.n_nodes, np.inf)
+    w2 = np.asarray(p.torque_weight, float) ** 2
+    for a in range(0, lat.n_nodes, NODE_CHUNK):
+        idx = np.arange(a, min(a + NODE_CHUNK, lat.n_nodes))
+        ok = lat.valid[idx] == 1
+        if not ok.any():
+            continue
+        tau = p.arm.static_torques(lat.config(idx[ok]))
+        m = np.maximum(np.abs(tau) - R, 0.0)
+        out[idx[ok]] = (np.sum(w2 * m * m, axis=-1) + p.length_weight) * (1 - 1e-9)
+    return out
+
+
+def _projection_of_exact(lat: Lattice, blk: np.ndarray, ashape: tuple[int, ...]) -> tuple[StrideGraph, tuple]:
+    """:func:`block_abstraction` of a lattice with exact edge costs (projections only).
+
+    Abstract rates are the minimum of :func:`lower_rates` over each block, the abstract steps
+    every non-zero step in {-2..2}^n (a projected primitive step such as (2, 2, 1) -> (2, 2, 0)
+    need not be primitive), costed by the trapezoid: at most every fine edge's exact cost.
+    """
+    shape = np.asarray(lat.shape, dtype=np.int64)
+    dropped = blk == shape
+    if not np.all(dropped | (blk == 1)):
+        raise ValueError("a lattice with exact edge costs supports projection blocks only")
+    n = lat.n
+    lr = lower_rates(lat).reshape(lat.shape)
+    axes = tuple(int(a) for a in np.flatnonzero(dropped & (shape > 1)))
+    arate = (lr.min(axis=axes, keepdims=True) if axes else lr).reshape(-1)
+    asteps = np.array(list(np.ndindex(*(5,) * n)), dtype=np.int64).reshape(-1, n) - 2
+    asteps = asteps[np.any(asteps != 0, axis=1)]
+    tmap = np.full(5 ** n, -1, dtype=np.int64)
+    pw = 5 ** np.arange(n - 1, -1, -1)
+    tmap[(asteps + 2) @ pw] = np.arange(len(asteps))
+    abits = np.zeros((arate.size, (len(asteps) + 7) // 8), np.uint8)
+    fb = lat.edge_bits.reshape(*lat.shape, -1)
+    if axes:
+        fb = np.bitwise_or.reduce(fb, axis=axes, keepdims=True)
+    fb = fb.reshape(arate.size, -1)
+    ps = np.where(dropped, 0, lat.steps)
+    pcode = (ps + 2) @ pw
+    for d in range(len(lat.steps)):
+        if not np.any(ps[d]):
+            continue
+        e = tmap[pcode[d]]
+        on = (fb[:, d >> 3] >> np.uint8(d & 7)) & np.uint8(1)
+        abits[:, e >> 3] |= on << np.uint8(e & 7)
+    astrides = np.array([int(np.prod(ashape[i + 1:])) for i in range(n)], dtype=np.int64)
     graph = StrideGraph(np.where(np.isfinite(arate), arate, 0.0), abits, asteps @ astrides,
                         np.linalg.norm(asteps, axis=1) * lat.resolution_rad)
     return graph, ashape
@@ -487,6 +559,94 @@ class AStarPlanner(_LatticePlanner):
 # ----------------------------------------------------------------------------- modified dijkstra
 
 
+def relaxed_lattice(fine: Lattice, deadline: float | None = None) -> Lattice:
+    """A relaxation of ``fine`` evaluated everywhere without motion checks: edges between all valid neighbours.
+
+    Nodes: ``fine``'s where evaluated, else valid by ``problem.is_valid`` (torques, bounds,
+    obstacles; the stock problem's batched path); edges: every pair of valid neighbours, no
+    motion check. Every valid edge of ``fine`` is an edge here, with the same cost, so shortest
+    paths here are lower bounds of those of ``fine``.
+    """
+    p = fine.problem
+    rl = build_lattice(p, fine.resolution_rad, fine.connectivity, evaluate=False)
+    own = type(p).is_valid is Problem.is_valid and type(p).static_cost_rate is Problem.static_cost_rate
+    todo = np.flatnonzero(fine.evaluated == 0)
+    done = fine.evaluated == 1
+    rl.valid[done] = fine.valid[done]
+    rl.rate[done] = fine.rate[done]
+    for a in range(0, todo.size, NODE_CHUNK):
+        if deadline is not None and time.perf_counter() > deadline:
+            raise LatticeTimeout
+        idx = todo[a:a + NODE_CHUNK]
+        q = rl.config(idx)
+        if own:
+            tau = p.arm.static_torques(q)
+            clear = p.link_clearances(q, depth=False) if p.obstacles else None
+            ok = np.asarray(p.valid_from(q, tau, clear), dtype=bool)
+            rate = p.cost_rate_from(tau)
+        else:
+            ok = np.asarray(p.is_valid(q), dtype=bool)
+            rate = p.static_cost_rate(q)
+        rl.valid[idx] = ok
+        rl.rate[idx] = np.where(ok, rate, 0.0)
+    rl.evaluated[:] = 1
+    D = len(rl.steps)
+    certify_safe_pairs(rl, rl.valid.astype(bool), (np.arange(D) >= D // 2).astype(np.uint8))
+    return rl
+
+
+@dataclass
+class CorridorBound:
+    """Lower bounds, from both ends, of any lattice path through a node (see :func:`corridor_certificate`).
+
+    Attributes:
+        through: (N,) h_start(v) + h_goal(v): shortest costs on the relaxed lattice from the start
+            node and from the goal node.
+        seconds: time to build it.
+    """
+
+    through: np.ndarray
+    seconds: float
+
+
+def corridor_bound(fine: Lattice, ends: _Ends, deadline: float | None = None) -> CorridorBound:
+    """Exhaustive Dijkstras on :func:`relaxed_lattice` from the start's and the goal's connectors, summed.
+
+    Each search starts from every connector node of its end with the connector's cost, so
+    ``through[v]`` bounds from below the cost, connectors included, of any path from the exact
+    start to the exact goal through v. The projection heuristics of both ends (the cheaper
+    bound) certified none of 19 random cluttered two-link problems at 4 deg: a projection of a
+    2-D lattice onto a line forgets almost everything. The exact relaxed costs are far tighter,
+    for two searches without motion checks.
+    """
+    t0 = time.perf_counter()
+    rl = relaxed_lattice(fine, deadline)
+    g = rl.graph()
+    hs = search(g, ends.starts, -1, start_cost=ends.start_costs, deadline=deadline)
+    hg = search(g, ends.goals, -1, start_cost=ends.goal_costs, deadline=deadline)
+    if "timeout" in (hs.status, hg.status):
+        raise LatticeTimeout
+    through = hs.g + hg.g
+    through[rl.valid == 0] = np.inf
+    return CorridorBound(through=through, seconds=time.perf_counter() - t0)
+
+
+def corridor_certificate(bound: CorridorBound, allowed: np.ndarray | None, found: float) -> tuple[bool, float]:
+    """Is the corridor's shortest path (cost ``found``, both connectors included) optimal on the lattice?
+
+    A lattice path that is not inside the corridor visits a node v outside it; its cost, connectors
+    included, is at least h_start(v) + h_goal(v) (shortest costs on the relaxed lattice from the
+    connectors, whose paths cost at most those of the real one; edge costs are symmetric).
+    So if the minimum over v outside of that sum is >= found, no path leaving the corridor is
+    cheaper. Returns (certified, that lower bound; inf when nothing lies outside).
+    """
+    if allowed is None:
+        return True, math.inf
+    out = bound.through[np.asarray(allowed) == 0]
+    lb = float(out.min()) if out.size else math.inf
+    return bool(lb >= found), lb
+
+
 def _raster(points: np.ndarray) -> np.ndarray:
     """Lattice cells on the polyline through integer points ((k, n)), as unique (m, n) coordinates."""
     cells = [points[:1]]
@@ -518,9 +678,12 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
        whenever ``dijkstra`` does.
 
     The corridor is a subgraph of the fine lattice, so the cost is never below
-    ``dijkstra``'s; it equals it when the last stage covered the whole lattice. Whether it
-    is optimal otherwise is the research question: the benchmark reports the gap.
-    Expansions are summed over all stages.
+    ``dijkstra``'s; it equals it when the last stage covered the whole lattice. Otherwise
+    ``stats["optimality"]`` says whether it is certified optimal on the lattice
+    ("certified") or not ("unverified"), by :func:`corridor_certificate` (a lower bound on
+    every path leaving the corridor, from shortest costs on a relaxed lattice from both ends).
+    With ``certify = true`` the corridor keeps doubling until certified, so the cost is
+    ``dijkstra``'s. Expansions are summed over all stages.
     """
 
     name = "modified_dijkstra"
@@ -598,6 +761,33 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
                     break
                 w = min(2 * w, whole)
                 widenings += 1
+        optimality = "unverified"
+        bound_lb = math.nan
+        cert_time = 0.0
+        if res is not None and res.found:
+            if w >= whole:
+                optimality = "certified"
+            else:
+                bound = corridor_bound(fine, ends, deadline)
+                cert_time = bound.seconds
+                ok_cert, bound_lb = corridor_certificate(bound, allowed, res.cost + ends.goal_cost_of(res.goal_node))
+                while not ok_cert and o.certify and w < whole:
+                    w = min(2 * w, whole)
+                    widenings += 1
+                    allowed = np.zeros(N, np.uint8)
+                    if w >= whole:
+                        allowed[:] = 1
+                    else:
+                        mark_boxes(shape, cells, w, allowed)
+                    region = np.flatnonzero(allowed)
+                    fine.evaluate(region, deadline=deadline)
+                    res = _run_search(fine, ends, budget, deadline, allowed=None if w >= whole else allowed)
+                    add("certify", res, ends, width=w, nodes=int(region.size))
+                    if not res.found:
+                        break
+                    ok_cert, bound_lb = corridor_certificate(bound, None if w >= whole else allowed,
+                                                             res.cost + ends.goal_cost_of(res.goal_node))
+                optimality = "certified" if ok_cert and res.found else "unverified"
         if res is None or not (res.found or res.status in ("timeout", "limit")):
             # no coarse path, or no path inside the widest corridor: the whole fine lattice
             fine.evaluate(None, deadline=deadline)
@@ -605,11 +795,14 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
             res = _run_search(fine, ends, budget, deadline)
             add("whole", res, ends, width=w, nodes=N)
             touched = False
+            optimality = "certified" if res.found else "unverified"
         fine.release_build_arrays()
         build_time += fine.stats.get("build_time_s", 0.0)
         stats = {**totals, "search_bytes": res.search_bytes, **_lattice_stats(fine),
                  "stages": len(stages), "stage_log": stages, "corridor_width": int(w),
                  "widenings": widenings, "whole_lattice": bool(w >= whole), "touched_wall": touched,
+                 "optimality": optimality, "certificate_lower_bound": bound_lb,
+                 "certificate_time_s": cert_time, "certify": o.certify,
                  "coarse_resolution_deg": float(o.resolution_deg * o.coarsen),
                  "build_time_s": build_time, "search_time_s": search_time,
                  "total_time_s": time.perf_counter() - t0}
