@@ -1,0 +1,611 @@
+"""The collocation NLP: variables, constraints and objective of both modes, built once per shape.
+
+Dynamic mode. States (q, qd) with the joint accelerations qdd as the control, and tau =
+RNEA(q, qd, qdd) an explicit expression built by :func:`dynamics.symbolic.inverse_dynamics_expr`
+from the one RNEA of :mod:`dynamics.arm`. The alternative, tau as the control with forward
+dynamics qdd = M(q)^-1 (tau - h), needs a symbolic n x n inverse (or an implicit M qdd = tau - h
+constraint, i.e. qdd as variables anyway) whose expressions grow quickly with n, while the RNEA
+is O(n) and its derivatives stay sparse; the objective and the torque limits are then direct
+functions of the variables. Schemes: ``hermite_simpson`` (separated form, midpoint variables,
+Simpson quadrature; Kelly 2017, sec. 4) or ``trapezoidal`` (Kelly 2017, sec. 3). Constraints at
+every collocation point: joint bounds, |tau_j| <= tau_max_j, |qd_j| <= qd_max_j, |qdd_j| <=
+qdd_max_j (each limit the problem has), static torque limits and obstacles at the check columns;
+joint, speed and acceleration bounds also at 7 points inside every interval of the output
+trajectory (the quintic Hermite interpolant of the knots' q, qd, qdd: linear in the variables, so
+cheap linear constraints that stop the polynomial overshooting a bound it meets at the knots).
+
+Static mode. N+1 points from start to goal, equally spaced in joint space, minimising the
+trapezoid sum of the static rate c(q) = ||W tau_g(q)||^2 + length_weight under the validity
+constraints at the points and at ``segment_checks`` points inside every segment.
+
+Built once. Everything numeric about a problem is a parameter of the NLP or a bound, never a
+constant of its graph: the arm (lengths, masses, payload, gravity), T, tau_max, the torque weights,
+the objective's scale, the obstacles' geometry (parameters); start, goal, joint bounds, speed and
+acceleration limits, the margins and back-offs, clearances (bounds). The graph depends only on
+the :class:`ShapeKey` (mode, n, N, scheme, check points, obstacle kinds in order, which limits
+exist), so :mod:`planners.optimisation.solver` builds one Ipopt solver per key and process and
+re-solves it with new numbers. Every constraint carries a function of the call's numbers
+(:class:`CallData`) giving its bounds; a :class:`Layout` evaluates them per call.
+
+Reference: M. Kelly, "An introduction to trajectory optimization: how to do your own direct
+collocation", SIAM Review 59(4), 2017.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from dynamics.symbolic import forward_kinematics_expr, inverse_dynamics_expr, static_torques_expr
+from planners.base import PlannerOptionError
+from planners.optimisation.guesses import arc_length, resample, timed_guess
+from planners.optimisation.separation import (
+    add_obstacle_constraints,
+    declare_separating,
+    obstacle_kinds,
+    obstacle_parameters,
+    separating_x0,
+)
+
+if TYPE_CHECKING:
+    from planners.optimisation.options import CollocationOptions
+    from planners.problem import Problem
+
+Bounds = Callable[["CallData"], tuple[Any, Any]]
+#: fractions of every interval where the output trajectory's bounds are imposed
+INNER_FRACTIONS = tuple(k / 8 for k in range(1, 8))
+
+
+@dataclass(frozen=True)
+class ShapeKey:
+    """What the NLP's graph depends on; equal keys share one NLP."""
+
+    mode: str
+    n: int
+    N: int
+    hs: bool
+    segment_checks: int
+    elastic: bool
+    obstacles: tuple[str, ...]
+    q_bounded: bool
+    qd_limited: bool
+    qdd_limited: bool
+
+    @classmethod
+    def of(cls, problem: Problem, opt: CollocationOptions) -> ShapeKey:
+        dyn = opt.mode == "dynamic"
+        return cls(
+            mode=opt.mode, n=problem.n, N=opt.N, hs=dyn and opt.scheme == "hermite_simpson",
+            segment_checks=opt.segment_checks, elastic=opt.elastic_weight > 0, obstacles=obstacle_kinds(problem),
+            q_bounded=bool(np.all(np.isfinite(np.concatenate([problem.q_min, problem.q_max])))),
+            qd_limited=dyn and problem.qd_max is not None,
+            qdd_limited=dyn and opt.acceleration_limits and problem.qdd_max is not None,
+        )
+
+
+@dataclass
+class Backoff:
+    """How far the limits are pulled in at the collocation points after a dense overshoot, per joint.
+
+    Attributes:
+        tau, qd, qdd: fractions of tau_max, qd_max, qdd_max given up (0 = none), each (n,).
+        q_rad: rad taken off both joint bounds, (n,).
+    """
+
+    tau: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    q_rad: np.ndarray
+
+    @classmethod
+    def none(cls, n: int) -> Backoff:
+        return cls(*(np.zeros(n) for _ in range(4)))
+
+
+@dataclass
+class CallData:
+    """The numbers of one solve: the problem, the margins and what follows from them."""
+
+    problem: Problem
+    opt: CollocationOptions
+    backoff: Backoff
+    K: int = 0
+    times: np.ndarray = field(default_factory=lambda: np.zeros(0))  # time (s) or path fraction of each column
+    chk_times: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    arm_r: float = 0.0
+    s_ref: float = 1.0  # static mode: the guess's segment length, rad
+
+    @property
+    def tau_lim(self) -> np.ndarray:
+        """Allowed |tau_j| / tau_max_j at the collocation points."""
+        return (1.0 - self.opt.torque_margin) * (1.0 - self.backoff.tau)
+
+    @property
+    def vmax(self) -> np.ndarray:
+        p = self.problem
+        if p.qd_max is None:
+            return np.full(p.n, np.inf)
+        return p.qd_max * (1.0 - self.opt.speed_margin) * (1.0 - self.backoff.qd)
+
+    @property
+    def amax(self) -> np.ndarray:
+        p = self.problem
+        if p.qdd_max is None or not self.opt.acceleration_limits:
+            return np.full(p.n, np.inf)
+        return p.qdd_max * (1.0 - self.opt.speed_margin) * (1.0 - self.backoff.qdd)
+
+    @property
+    def q_lo(self) -> np.ndarray:
+        return self.problem.q_min + self.backoff.q_rad
+
+    @property
+    def q_hi(self) -> np.ndarray:
+        return self.problem.q_max - self.backoff.q_rad
+
+
+@dataclass
+class _Group:
+    """A block of constraints, for reporting which one is violated (rows x cols)."""
+
+    name: str
+    start: int
+    rows: int
+    cols: int
+    scale: Callable[[CallData], Any]  # multiply the scaled violation by this to get physical units
+    unit: str
+    row_label: str  # "joint", "link", ...
+    col_times: Callable[[CallData], np.ndarray] | None  # time (s) or path fraction of each column
+
+
+class Builder:
+    """Decision vector, parameters and constraint bookkeeping of one NLP graph."""
+
+    def __init__(self) -> None:
+        self.vars: list[tuple[str, int, int, Bounds]] = []
+        self.blocks: dict[str, tuple[int, int, int]] = {}
+        self.size = 0
+        self.params: dict[str, Any] = {}
+        self.cons: list[tuple[Any, int, int, int, Bounds]] = []
+        self.gsize = 0
+        self.groups: list[_Group] = []
+
+    def var(self, name: str, rows: int, cols: int, bounds: Bounds) -> None:
+        self.vars.append((name, rows, cols, bounds))
+        self.blocks[name] = (self.size, rows, cols)
+        self.size += rows * cols
+
+    def make_x(self) -> Any:
+        import casadi as ca
+
+        self.x = ca.MX.sym("x", self.size)
+        return self.x
+
+    def get(self, name: str) -> Any:
+        import casadi as ca
+
+        off, r, c = self.blocks[name]
+        return ca.reshape(self.x[off:off + r * c], r, c)
+
+    def param(self, name: str, size: int) -> Any:
+        """The parameter ``name`` (a column of ``size``), created on first use."""
+        import casadi as ca
+
+        if name not in self.params:
+            self.params[name] = ca.MX.sym(name, size)
+        return self.params[name]
+
+    def con(self, expr: Any, bounds: Bounds, name: str = "", scale: Callable[[CallData], Any] | None = None,
+            unit: str = "", row_label: str = "", col_times: Callable[[CallData], np.ndarray] | None = None) -> None:
+        import casadi as ca
+
+        r, c = expr.shape
+        self.cons.append((ca.vec(expr), self.gsize, r, c, bounds))
+        if name:
+            self.groups.append(_Group(name, self.gsize, r, c, scale or (lambda d: 1.0), unit, row_label, col_times))
+        self.gsize += r * c
+
+
+def _full(v: Any, r: int, c: int) -> np.ndarray:
+    """A bound given as a scalar, (r,) per row, or (r, c), as an (r, c) array."""
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 1:
+        a = a.reshape(-1, 1)
+    return np.broadcast_to(a, (r, c))
+
+
+@dataclass
+class Layout:
+    """One NLP graph (built once per :class:`ShapeKey`) and how to fill in a call's numbers."""
+
+    key: ShapeKey
+    x: Any
+    p: Any
+    f: Any
+    g: Any
+    f_phys: Any  # casadi.Function (x, p) -> physical objective
+    vars: list[tuple[str, int, int, Bounds]]
+    blocks: dict[str, tuple[int, int, int]]
+    params: dict[str, tuple[int, int]]  # name -> (offset, size)
+    cons: list[tuple[int, int, int, Bounds]]
+    groups: list[_Group]
+    sep_specs: list[tuple]
+    fracs: tuple[float, ...] = ()  # check fractions inside every interval (dynamic mode)
+
+    @property
+    def nx(self) -> int:
+        return int(self.x.numel())
+
+    @property
+    def ng(self) -> int:
+        return int(self.g.numel())
+
+    def block(self, xval: np.ndarray, name: str) -> np.ndarray:
+        off, r, c = self.blocks[name]
+        return np.asarray(xval[off:off + r * c]).reshape(c, r).T  # column-major, as CasADi
+
+    def set_x0(self, x0: np.ndarray, name: str, value: np.ndarray) -> None:
+        off, r, c = self.blocks[name]
+        x0[off:off + r * c] = _full(value, r, c).T.reshape(-1)
+
+    def bounds(self, d: CallData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """lbx, ubx, lbg, ubg of this call."""
+        lbx, ubx = np.empty(self.nx), np.empty(self.nx)
+        for name, r, c, fn in self.vars:
+            lo, hi = fn(d)
+            off = self.blocks[name][0]
+            lbx[off:off + r * c] = _full(lo, r, c).T.reshape(-1)
+            ubx[off:off + r * c] = _full(hi, r, c).T.reshape(-1)
+        lbg, ubg = np.empty(self.ng), np.empty(self.ng)
+        for off, r, c, fn in self.cons:
+            lo, hi = fn(d)
+            lbg[off:off + r * c] = _full(lo, r, c).T.reshape(-1)
+            ubg[off:off + r * c] = _full(hi, r, c).T.reshape(-1)
+        return lbx, ubx, lbg, ubg
+
+    def pvec(self, values: dict[str, Any]) -> np.ndarray:
+        p = np.zeros(int(self.p.numel()))
+        for name, (off, size) in self.params.items():
+            p[off:off + size] = np.asarray(values[name], dtype=float).reshape(-1)
+        return p
+
+    def diagnose(self, d: CallData, xval: np.ndarray | None, gval: np.ndarray | None,
+                 lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> str:
+        """The worst violated constraint group at an iterate, in words and physical units."""
+        if xval is None or gval is None or len(self.groups) == 0:
+            return ""
+        viol = np.maximum(np.maximum(lbg - gval, gval - ubg), 0.0)
+        worst, worst_v = None, 0.0
+        for grp in self.groups:
+            v = viol[grp.start:grp.start + grp.rows * grp.cols].reshape(grp.cols, grp.rows).T
+            sc = grp.scale(d)
+            vp = v * (np.asarray(sc, dtype=float).reshape(-1, 1) if np.ndim(sc) else sc)
+            if vp.size and vp.max() > worst_v:
+                i, j = np.unravel_index(int(np.argmax(vp)), vp.shape)
+                worst_v = float(vp[i, j])
+                worst = (grp, int(i), int(j), int(np.sum(v > 1e-6)))
+        bv = np.maximum(np.maximum(lbx - xval, xval - ubx), 0.0)
+        bound = f"variable bounds violated by {bv.max():.3g}" if bv.size and bv.max() > 1e-6 else ""
+        if worst is None or worst_v < 1e-6:
+            return bound
+        grp, i, j, count = worst
+        where = ""
+        ct = grp.col_times(d) if grp.col_times is not None else None
+        if ct is not None and j < len(ct):
+            where = (f" at t = {ct[j]:.3f} s" if self.key.mode == "dynamic" else f" {100 * ct[j]:.0f} % along the path")
+        label = f"{grp.row_label} {i + 1}" if grp.rows > 1 or grp.row_label == "joint" else grp.row_label
+        return (f"the {grp.name} is broken ({label}{where}) by {worst_v:.4g} {grp.unit}, "
+                f"{count} such constraint(s) in all" + (f"; {bound}" if bound else ""))
+
+    def diagnose_slack(self, xval: np.ndarray) -> str:
+        """Which link goes through which obstacle, by how much (elastic mode)."""
+        worst = max((k for k in self.blocks if k.startswith("slack_")), key=lambda k: np.max(self.block(xval, k)),
+                    default=None)
+        if worst is None:
+            return ""
+        v = self.block(xval, worst)[0]
+        _, o, li = worst.split("_")
+        return f"link {int(li[1:]) + 1} passes through obstacle {int(o[1:]) + 1} by up to {np.max(v):.3g} m"
+
+    def elastic_slack(self, xval: np.ndarray) -> float:
+        slack = [np.max(self.block(xval, k)) for k in self.blocks if k.startswith("slack_")]
+        return float(max(slack)) if slack else 0.0
+
+
+def _symbolic_arm(n: int, ap: Any) -> SimpleNamespace:
+    """An arm whose parameters are the CasADi column ap = [lengths (n), masses (n), payload, gravity]."""
+    return SimpleNamespace(n=n, lengths=[ap[i] for i in range(n)], masses=[ap[n + i] for i in range(n)],
+                           payload=ap[2 * n], gravity=ap[2 * n + 1])
+
+
+def arm_parameters(problem: Problem) -> np.ndarray:
+    arm = problem.arm
+    return np.concatenate([arm.lengths, arm.masses, [arm.payload, arm.gravity]])
+
+
+def _functions(n: int) -> dict[str, Any]:
+    """CasADi Functions of one configuration and the arm parameters, from the foundation's symbolic forms."""
+    import casadi as ca
+
+    q, qd, qdd, ap = ca.SX.sym("q", n), ca.SX.sym("qd", n), ca.SX.sym("qdd", n), ca.SX.sym("arm", 2 * n + 2)
+    arm = _symbolic_arm(n, ap)
+    pts = forward_kinematics_expr(arm, q)
+    P = ca.vertcat(ca.horzcat(*[ca.SX(p[0]) if isinstance(p[0], float) else p[0] for p in pts]),
+                   ca.horzcat(*[ca.SX(p[1]) if isinstance(p[1], float) else p[1] for p in pts]))
+    return {
+        "rnea": ca.Function("rnea", [q, qd, qdd, ap], [inverse_dynamics_expr(arm, q, qd, qdd)]),
+        "static": ca.Function("tau_g", [q, ap], [static_torques_expr(arm, q)]),
+        "fk": ca.Function("fk", [q, ap], [ca.vec(P.T)]),  # [x_0..x_n, y_0..y_n]
+    }
+
+
+def static_torque_function(n: int) -> Any:
+    """The symbolic static torques as a ``casadi.Function(q, arm parameters)`` (for the verification)."""
+    return _functions(n)["static"]
+
+
+def knots(X: Any, hs: bool) -> Any:
+    """The knot columns of a collocation matrix (every other column for Hermite-Simpson)."""
+    return X[:, ::2] if hs else X
+
+
+def quintic_at(Q: Any, QD: Any, QDD: Any, s: float, h: Any, deriv: int = 0) -> Any:
+    """The quintic Hermite interpolant of knot values (q, qd, qdd), each (n, N+1), at fraction s of every
+    interval of length h: (n, N) values of q (deriv 0), qd (1) or qdd (2). Linear in the knot values;
+    works on numpy arrays and CasADi matrices alike (h may be symbolic)."""
+    basis = (
+        (1 - 10 * s**3 + 15 * s**4 - 6 * s**5, -30 * s**2 + 60 * s**3 - 30 * s**4, -60 * s + 180 * s**2 - 120 * s**3),
+        (s - 6 * s**3 + 8 * s**4 - 3 * s**5, 1 - 18 * s**2 + 32 * s**3 - 15 * s**4, -36 * s + 96 * s**2 - 60 * s**3),
+        (0.5 * s**2 - 1.5 * s**3 + 1.5 * s**4 - 0.5 * s**5, s - 4.5 * s**2 + 6 * s**3 - 2.5 * s**4,
+         1 - 9 * s + 18 * s**2 - 10 * s**3),
+        (10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4, 60 * s - 180 * s**2 + 120 * s**3),
+        (-4 * s**3 + 7 * s**4 - 3 * s**5, -12 * s**2 + 28 * s**3 - 15 * s**4, -24 * s + 84 * s**2 - 60 * s**3),
+        (0.5 * s**3 - s**4 + 0.5 * s**5, 1.5 * s**2 - 4 * s**3 + 2.5 * s**4, 3 * s - 12 * s**2 + 10 * s**3),
+    )
+    H = [bf[deriv] for bf in basis]
+    v = (H[0] * Q[:, :-1] + H[1] * h * QD[:, :-1] + H[2] * h**2 * QDD[:, :-1]
+         + H[3] * Q[:, 1:] + H[4] * h * QD[:, 1:] + H[5] * h**2 * QDD[:, 1:])
+    return v / h**deriv
+
+
+def _check_fractions(key: ShapeKey) -> tuple[float, ...]:
+    chk = [j / (key.segment_checks + 1) for j in range(1, key.segment_checks + 1)]
+    return tuple(fr for fr in chk if not (key.hs and abs(fr - 0.5) < 1e-12))
+
+
+def _torque_bounds(d: CallData, free_ends: bool) -> tuple[np.ndarray, np.ndarray]:
+    """|tau_j| <= tau_lim_j at every column; none at the two end columns if free_ends (the start and
+    goal are given, and a margin there could make the problem infeasible)."""
+    lim = np.tile(d.tau_lim.reshape(-1, 1), (1, d.K))
+    if free_ends:
+        lim[:, [0, -1]] = 1.0
+    return -lim, lim
+
+
+def build_layout(key: ShapeKey) -> Layout:
+    """The NLP graph of a shape (no numbers of any problem in it)."""
+    return _layout_dynamic(key) if key.mode == "dynamic" else _layout_static(key)
+
+
+def _layout_dynamic(key: ShapeKey) -> Layout:
+    import casadi as ca
+
+    n, N, hs = key.n, key.N, key.hs
+    K = 2 * N + 1 if hs else N + 1
+    fns = _functions(n)
+    fracs = _check_fractions(key)
+    nchk = (K - 2) + N * len(fracs)
+
+    b = Builder()
+
+    def q_bounds(d: CallData) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = np.tile(d.q_lo.reshape(-1, 1), (1, d.K)), np.tile(d.q_hi.reshape(-1, 1), (1, d.K))
+        lo[:, 0] = hi[:, 0] = d.problem.start
+        lo[:, -1] = hi[:, -1] = d.problem.goal
+        return lo, hi
+
+    def v_bounds(d: CallData) -> tuple[np.ndarray, np.ndarray]:
+        hi = np.tile(d.vmax.reshape(-1, 1), (1, d.K))
+        hi[:, [0, -1]] = 0.0
+        return -hi, hi
+
+    b.var("q", n, K, q_bounds)
+    b.var("qd", n, K, v_bounds)
+    b.var("qdd", n, K, lambda d: (-d.amax, d.amax))
+    sep_specs = declare_separating(b, key.obstacles, n, nchk, key.elastic)
+    b.make_x()
+    Q, QD, QDD = b.get("q"), b.get("qd"), b.get("qdd")
+    ap = b.param("arm", 2 * n + 2)
+    T = b.param("T", 1)
+    tau_max = b.param("tau_max", n)
+    W = b.param("torque_weight", n)
+    h = T / N
+    times_knots = (lambda d: d.times[2::2]) if hs else (lambda d: d.times[1:])
+
+    # collocation defects
+    zero = lambda d: (0.0, 0.0)  # noqa: E731
+    if hs:
+        ik, ic, ik1 = slice(0, K - 2, 2), slice(1, K - 1, 2), slice(2, K, 2)
+        for X, F, nm in ((Q, QD, "q"), (QD, QDD, "qd")):
+            b.con(X[:, ic] - (X[:, ik] + X[:, ik1]) / 2 - h / 8 * (F[:, ik] - F[:, ik1]), zero)
+            b.con(X[:, ik1] - X[:, ik] - h / 6 * (F[:, ik] + 4 * F[:, ic] + F[:, ik1]), zero,
+                  name=f"collocation defect ({nm})", unit="rad" if nm == "q" else "rad/s", row_label="joint",
+                  col_times=times_knots)
+        wq = np.zeros(K)
+        wq[0:K - 2:2] += 1 / 6
+        wq[1:K - 1:2] += 4 / 6
+        wq[2:K:2] += 1 / 6
+    else:
+        for X, F, nm in ((Q, QD, "q"), (QD, QDD, "qd")):
+            b.con(X[:, 1:] - X[:, :-1] - h / 2 * (F[:, 1:] + F[:, :-1]), zero,
+                  name=f"collocation defect ({nm})", unit="rad" if nm == "q" else "rad/s", row_label="joint",
+                  col_times=times_knots)
+        wq = np.ones(K)
+        wq[[0, -1]] = 0.5
+
+    # joint, speed and acceleration bounds between the knots, on the output trajectory
+    kv = [knots(X, hs) for X in (Q, QD, QDD)]
+    inner = [
+        (0, key.q_bounded, lambda d: (d.q_lo, d.q_hi), "joint bound (between knots)", "rad"),
+        (1, key.qd_limited, lambda d: (-d.vmax, d.vmax), "speed limit (between knots)", "rad/s"),
+        (2, key.qdd_limited, lambda d: (-d.amax, d.amax), "acceleration limit (between knots)", "rad/s^2"),
+    ]
+    for deriv, present, bounds, nm, unit in inner:
+        if present:
+            b.con(ca.horzcat(*[quintic_at(*kv, fr, h, deriv) for fr in INNER_FRACTIONS]), bounds, name=nm,
+                  unit=unit, row_label="joint")
+    TAU = fns["rnea"].map(K)(Q, QD, QDD, ap)
+    b.con(TAU / ca.repmat(tau_max, 1, K), lambda d: _torque_bounds(d, True), name="torque limit",
+          scale=lambda d: d.problem.tau_max, unit="N·m", row_label="joint", col_times=lambda d: d.times)
+    Qchk = ca.horzcat(Q[:, 1:-1], *[quintic_at(*kv, fr, h) for fr in fracs])
+    b.con(fns["static"].map(nchk)(Qchk, ap) / ca.repmat(tau_max, 1, nchk),
+          lambda d: (-d.tau_lim, d.tau_lim), name="static torque limit", scale=lambda d: d.problem.tau_max,
+          unit="N·m", row_label="joint", col_times=lambda d: d.chk_times)
+    penalty = add_obstacle_constraints(b, fns["fk"].map(nchk)(Qchk, ap), key.obstacles, n, sep_specs, key.elastic,
+                                       lambda d: d.chk_times) if key.obstacles else ca.MX(0)
+    rate = ca.sum1((ca.repmat(W, 1, K) * TAU) ** 2)  # (1, K)
+    f_phys = h * ca.mtimes(rate, ca.DM(wq.reshape(-1, 1)))
+    return _finish_layout(key, b, f_phys, penalty, sep_specs, fracs)
+
+
+def _layout_static(key: ShapeKey) -> Layout:
+    import casadi as ca
+
+    n, N, m = key.n, key.N, key.segment_checks
+    Kc = N * (m + 1) + 1
+    fns = _functions(n)
+    b = Builder()
+
+    def q_bounds(d: CallData) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = np.tile(d.q_lo.reshape(-1, 1), (1, N + 1)), np.tile(d.q_hi.reshape(-1, 1), (1, N + 1))
+        lo[:, 0] = hi[:, 0] = d.problem.start
+        lo[:, -1] = hi[:, -1] = d.problem.goal
+        return lo, hi
+
+    b.var("q", n, N + 1, q_bounds)
+    sep_specs = declare_separating(b, key.obstacles, n, Kc - 2, key.elastic)  # the fixed ends are not constrained
+    b.make_x()
+    Q = b.get("q")
+    ap = b.param("arm", 2 * n + 2)
+    tau_max = b.param("tau_max", n)
+    W = b.param("torque_weight", n)
+    s_ref = b.param("s_ref", 1)
+    D = Q[:, 1:] - Q[:, :-1]
+    D2 = ca.sum1(D * D)  # (1, N) squared segment lengths
+    # equal spacing as neighbour equalities (banded), not one shared length variable: a shared
+    # variable couples every point through the objective and made the KKT factorisation fill in
+    b.con((D2[:, 1:] - D2[:, :-1]) / s_ref**2, lambda d: (0.0, 0.0), name="equal spacing",
+          scale=lambda d: d.s_ref**2, unit="rad^2", row_label="segment", col_times=lambda d: np.linspace(0, 1, N - 1))
+    r = np.arange(m + 1) / (m + 1)
+    Qc = ca.horzcat(*[Q[:, :-1] + float(t) * D for t in r])  # (n, N(m+1)), grouped by fraction
+    order = np.argsort(np.concatenate([np.arange(N) * (m + 1) + j for j in range(m + 1)]), kind="stable")
+    Qc = ca.horzcat(Qc[:, [int(i) for i in order]], Q[:, -1])[:, 1:-1]  # path order, inner columns
+    b.con(fns["static"].map(Kc - 2)(Qc, ap) / ca.repmat(tau_max, 1, Kc - 2), lambda d: (-d.tau_lim, d.tau_lim),
+          name="static torque limit", scale=lambda d: d.problem.tau_max, unit="N·m", row_label="joint",
+          col_times=lambda d: d.chk_times)
+    penalty = add_obstacle_constraints(b, fns["fk"].map(Kc - 2)(Qc, ap), key.obstacles, n, sep_specs, key.elastic,
+                                       lambda d: d.chk_times) if key.obstacles else ca.MX(0)
+    rate = ca.sum1((ca.repmat(W, 1, N + 1) * fns["static"].map(N + 1)(Q, ap)) ** 2) + b.param("length_weight", 1)
+    seg_len = ca.sqrt(D2 + 1e-12 * s_ref**2)
+    f_phys = ca.sum2(seg_len * (rate[:, :-1] + rate[:, 1:]) / 2)
+    return _finish_layout(key, b, f_phys, penalty, sep_specs, ())
+
+
+def _finish_layout(key: ShapeKey, b: Builder, f_phys: Any, penalty: Any, sep_specs: list[tuple],
+                   fracs: tuple[float, ...]) -> Layout:
+    import casadi as ca
+
+    f_ref = b.param("f_ref", 1)
+    names = list(b.params)
+    p = ca.vertcat(*[b.params[k] for k in names])
+    offs, off = {}, 0
+    for k in names:
+        size = int(b.params[k].numel())
+        offs[k] = (off, size)
+        off += size
+    g = ca.vertcat(*[c[0] for c in b.cons]) if b.cons else ca.MX(0, 1)
+    return Layout(key, b.x, p, f_phys / f_ref + penalty, g, ca.Function("f_phys", [b.x, p], [f_phys]),
+                  b.vars, b.blocks, offs, [c[1:] for c in b.cons], b.groups, sep_specs, fracs)
+
+
+# ---------------------------------------------------------------- the numbers of one call
+
+
+def call_data(layout: Layout, problem: Problem, opt: CollocationOptions, backoff: Backoff) -> CallData:
+    """The numbers of one solve (times of the columns, clearances)."""
+    key = layout.key
+    d = CallData(problem, opt, backoff, arm_r=problem.link_radius_m + opt.clearance_margin_m)
+    if key.mode == "dynamic":
+        T = float(problem.duration_s)
+        if not (T > 0):
+            raise PlannerOptionError(f"problem.duration_s must be > 0 for the dynamic mode, got {T!r}")
+        d.K = 2 * key.N + 1 if key.hs else key.N + 1
+        d.times = np.linspace(0.0, T, d.K)
+        h = T / key.N
+        tk = d.times[::2] if key.hs else d.times
+        d.chk_times = np.concatenate([d.times[1:-1], *[tk[:-1] + fr * h for fr in layout.fracs]])
+    else:
+        m = key.segment_checks
+        d.K = key.N * (m + 1) + 1
+        d.times = np.linspace(0.0, 1.0, d.K)
+        d.chk_times = d.times[1:-1]
+    return d
+
+
+def initial_point(layout: Layout, d: CallData, path: np.ndarray,
+                  guess: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+                  lbx: np.ndarray, ubx: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+    """x0 (inside the bounds) from ``path`` (timed by the minimum-jerk law in dynamic mode) or, dynamic
+    mode, from ``guess`` = (q, qd, qdd) at the columns, each (n, K); and the parameters but f_ref."""
+    key, problem = layout.key, d.problem
+    x0 = np.zeros(layout.nx)
+    values: dict[str, Any] = {"arm": arm_parameters(problem), "tau_max": problem.tau_max,
+                              "torque_weight": problem.torque_weight, "elastic_weight": d.opt.elastic_weight}
+    for k, v in zip([i for i, kind in enumerate(key.obstacles) if kind != "floor"], obstacle_parameters(problem),
+                    strict=True):
+        values[f"ob{k}"] = v
+    if key.mode == "dynamic":
+        T = float(problem.duration_s)
+        values["T"] = T
+        qg, qdg, qddg = timed_guess(path, T, d.K) if guess is None else guess
+        for name, val in (("q", qg), ("qd", qdg), ("qdd", qddg)):
+            layout.set_x0(x0, name, val)
+        h = T / key.N
+        kg = [knots(x, key.hs) for x in (qg, qdg, qddg)]
+        cols = np.hstack([qg[:, 1:-1], *[quintic_at(*kg, fr, h) for fr in layout.fracs]]).T
+    else:
+        length = arc_length(path)
+        qg = resample(path, np.linspace(0.0, length[-1], key.N + 1))
+        values["s_ref"] = max(float(np.mean(np.linalg.norm(np.diff(qg, axis=0), axis=1))), 1e-6)
+        values["length_weight"] = problem.length_weight
+        layout.set_x0(x0, "q", qg.T)
+        m = key.segment_checks
+        r = np.arange(m + 1) / (m + 1)
+        cols = np.vstack([(qg[:-1, None, :] + r[None, :, None] * (qg[1:] - qg[:-1])[:, None, :]).reshape(-1, problem.n),
+                          qg[-1:]])[1:-1]
+    d.s_ref = values.get("s_ref", 1.0)
+    separating_x0(layout, d, layout.sep_specs, cols, key.elastic, x0)
+    return np.clip(x0, lbx, ubx), values
+
+
+def objective_scale(layout: Layout, x0: np.ndarray, values: dict[str, Any], d: CallData) -> float:
+    """The physical objective at the initial guess, to scale the objective to about 1."""
+    p = layout.pvec({**values, "f_ref": 1.0})
+    try:
+        v = float(layout.f_phys(x0, p))
+    except RuntimeError:
+        v = float("nan")
+    problem = d.problem
+    fallback = float(np.sum((problem.torque_weight * problem.tau_max) ** 2))
+    fallback *= float(problem.duration_s) if layout.key.mode == "dynamic" else max(float(values.get("s_ref", 1.0))
+                                                                                    * layout.key.N, 1e-6)
+    if not (np.isfinite(v) and v > 1e-9 * max(fallback, 1e-300)):
+        v = fallback
+    return max(v, 1e-12)
+
+
+__all__ = ["Backoff", "Builder", "CallData", "Layout", "ShapeKey", "arm_parameters", "build_layout", "call_data",
+           "initial_point", "knots", "objective_scale", "quintic_at", "static_torque_function"]
