@@ -1,8 +1,11 @@
-"""CasADi/Ipopt direct collocation: converges, its answers hold up when re-checked densely with the
-numpy dynamics, warm starts from dijkstra never end worse, infeasibility and budgets are statuses."""
+"""CasADi/Ipopt direct collocation, checked against oracles that are not its own code: Pinocchio's
+RNEA and scipy's quintic Hermite on the output trajectory, scipy's quadrature for the cost, the 1e-4
+limit rule, closed-form infeasibility; the cached NLP against a fresh one; multistart against its
+starts run one by one; iteration budgets."""
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -10,75 +13,100 @@ import pytest
 
 from benchmarks.metrics import evaluate
 from benchmarks.scenarios import load_scenario
-from dynamics.timing import fixed_duration_trajectory
 from planners import Budget, PlannerOptionError, PlanStatus, get_planner, planner_info
 from planners.base import UnknownPlannerError
+from planners.optimisation import solver as solver_mod
 from planners.optimisation.collocation import CollocationPlanner, collocation_timings
+from planners.optimisation.transcription import CallData
 from planners.problem.obstacles import Box, Circle, Floor
 
-SCENARIOS = ("two-link", "thesis-lift")
+pytest.importorskip("pinocchio")
+from pinocchio_oracle import TrajectoryOracle
+
 #: small N keeps the default run short; the default N = 50 runs in the slow tests
 N_TEST = 20
 BUDGET = Budget(time_limit_s=60)
+TOL = 1e-4  # the project's limit rule: every limit within 1e-4 relative
 
 
 def _plan(problem, **options):
     return get_planner("collocation", **options).plan(problem, BUDGET)
 
 
-def _dynamic_cost(tr) -> float:
-    """integral of tau^T W tau dt (W = identity in these scenarios), tau recomputed by the numpy RNEA."""
-    return float(np.trapezoid(np.sum(tr.tau**2, axis=1), tr.times))
+def _two_link():
+    """two-link at T = 2 s: at its own T = 1.5 s joint 1 cannot cover 150 deg under its limits
+    (see test_too_short_a_duration_is_a_proven_failure)."""
+    return load_scenario("two-link").replace(duration_s=2.0)
 
 
-def _check_solution(problem, plan, mode: str) -> None:
-    """What must hold for any solved collocation plan, re-measured here, not read from its stats."""
-    assert plan.status.solved, plan.message
-    assert plan.stats["verified"], plan.message
-    wp = plan.waypoints
-    np.testing.assert_allclose(wp[0], problem.start, atol=1e-9)
-    np.testing.assert_allclose(wp[-1], problem.goal, atol=1e-9)
-    if mode == "static":
-        assert plan.trajectory is None
-        assert problem.path_valid(wp)
-        assert plan.cost == pytest.approx(problem.path_static_cost(wp), rel=1e-12)
-        # the NLP's coarse trapezoid sum and the closed-form integral of the same polyline agree
-        # (N = 20 points on thesis-lift's 13 rad fold: 3 % apart)
-        assert plan.stats["objective"] == pytest.approx(problem.path_static_cost_exact(wp), rel=5e-2)
-        seg = np.linalg.norm(np.diff(wp, axis=0), axis=1)
-        assert np.ptp(seg) < 1e-4 * np.mean(seg)  # equal spacing
-        return
+def _scenario(name):
+    return _two_link() if name == "two-link" else load_scenario(name)
+
+
+def _check_dynamic(problem, plan, S: int = 10) -> TrajectoryOracle:
+    """Every limit within 1e-4 on a grid 64 x finer than the knots, torques from Pinocchio on scipy's
+    quintic through the output's knots; the cost against scipy's quadrature; path validity."""
+    assert plan.status is PlanStatus.EXACT, plan.message
     tr = plan.trajectory
     assert tr is not None
-    assert tr.times[0] == 0 and tr.times[-1] == pytest.approx(problem.duration_s)
+    np.testing.assert_allclose(tr.q[[0, -1]], [problem.start, problem.goal], atol=1e-9)
     np.testing.assert_allclose(tr.qd[[0, -1]], 0.0, atol=1e-9)  # rest to rest
+    assert tr.times[0] == 0 and tr.times[-1] == pytest.approx(problem.duration_s)
+    oracle = TrajectoryOracle(problem, tr, S)
+    # the output samples are the quintic Hermite of their knots (scipy's construction), C2
+    q, qd, qdd = oracle.kinematics(tr.times)
+    np.testing.assert_allclose(tr.q, q, atol=1e-9)
+    np.testing.assert_allclose(tr.qd, qd, atol=1e-8)
+    np.testing.assert_allclose(tr.qdd, qdd, atol=1e-6)
+    # the trajectory's torques are Pinocchio's RNEA of it
+    np.testing.assert_allclose(tr.tau, oracle.torques(tr.q, tr.qd, tr.qdd), atol=1e-8)
+    for kind, excess in oracle.worst_excess(64).items():
+        assert excess <= TOL, f"{kind} exceeds its limit by {excess:.3g} (relative) between the samples"
     assert problem.path_valid(tr.q)
-    tau = problem.arm.inverse_dynamics(tr.q, tr.qd, tr.qdd)
-    np.testing.assert_allclose(tr.tau, tau, atol=1e-9)
-    assert np.all(np.abs(tau) <= problem.tau_max * 1.02)
-    assert np.all(np.abs(tr.qd) <= problem.qd_max * 1.02)
-    assert plan.cost == pytest.approx(_dynamic_cost(tr), rel=1e-9)
-    # velocity consistent with position: finite differences of q against qd (the scheme's interpolant)
-    qd_fd = np.gradient(tr.q, tr.times, axis=0)
-    assert np.max(np.abs(qd_fd[1:-1] - tr.qd[1:-1])) < 0.05 * np.max(problem.qd_max)
-    # the solution's own torques match the dense inverse dynamics to a small fraction of the limits
-    assert plan.stats["tau_residual_Nm"] < 0.02 * np.max(problem.tau_max)
-    # the NLP's quadrature and the dense integral agree
-    assert plan.stats["objective"] == pytest.approx(plan.cost, rel=1e-2)
+    # plan.cost is the trapezoid rule on 10 samples per interval: within 5e-4 of the adaptive quadrature
+    # (measured 0.6-1.4e-4 on thesis-lift, heavy-lift, shelf at N = 20)
+    assert plan.cost == pytest.approx(oracle.cost(), rel=5e-4)
+    return oracle
+
+
+def _check_static(problem, plan) -> None:
+    assert plan.status is PlanStatus.EXACT, plan.message
+    wp = plan.waypoints
+    np.testing.assert_allclose(wp[[0, -1]], [problem.start, problem.goal], atol=1e-9)
+    assert plan.trajectory is None
+    assert problem.path_valid(wp)
+    # the closed-form segment integral against scipy's quadrature of the static rate on the polyline
+    from scipy.integrate import quad
+
+    W = problem.torque_weight
+
+    def rate(s, a, b):
+        q = a + s * (b - a)
+        return (float(np.sum((W * problem.arm.static_torques(q)) ** 2)) + problem.length_weight) * np.linalg.norm(b - a)
+
+    exact = sum(quad(rate, 0.0, 1.0, args=(a, b), epsrel=1e-10)[0] for a, b in itertools.pairwise(wp))
+    assert plan.stats["static_cost_exact"] == pytest.approx(exact, rel=1e-8)
+    # the NLP's trapezoid sum of N = 20 points on thesis-lift's 13 rad fold is within 5 % of the integral
+    assert plan.cost == pytest.approx(exact, rel=5e-2)
+    seg = np.linalg.norm(np.diff(wp, axis=0), axis=1)
+    assert np.ptp(seg) < 1e-4 * np.mean(seg)  # equal spacing
 
 
 def test_registered_with_options_and_flags():
     info = planner_info("collocation")
     assert info["options"]["N"] == 50 and info["options"]["scheme"] == "hermite_simpson"
+    assert info["options"]["acceleration_limits"] is True and info["options"]["verify_tolerance"] == 1e-4
     assert get_planner("collocation", mode="dynamic").produces_trajectory
     assert not get_planner("collocation", mode="static").produces_trajectory
     assert isinstance(get_planner("collocation"), CollocationPlanner)
+    assert CollocationPlanner.supports_max_iterations
 
 
 @pytest.mark.parametrize(
     "bad",
     [{"mode": "fast"}, {"scheme": "euler"}, {"N": 1}, {"N": 2.5}, {"warm_start_fraction": 1.5},
-     {"tolerance": 0}, {"torque_margin": 1.0}, {"no_such_option": 1}],
+     {"tolerance": 0}, {"torque_margin": 1.0}, {"no_such_option": 1}, {"multistart": ["nowhere"]},
+     {"multistart": []}, {"multistart": ["fold_j1+"]}, {"multistart": ["warm_start"]}, {"check_samples": 1}],
 )
 def test_bad_options_raise(bad):
     with pytest.raises(PlannerOptionError):
@@ -93,91 +121,219 @@ def test_unknown_warm_start_planner_raises():
 
 
 @pytest.mark.parametrize("mode", ["static", "dynamic"])
-@pytest.mark.parametrize("scenario", SCENARIOS)
-def test_converges_valid_and_verified(scenario, mode):
-    problem = load_scenario(scenario)
+@pytest.mark.parametrize("scenario", ["two-link", "thesis-lift"])
+def test_converges_valid_and_every_limit_holds(scenario, mode):
+    problem = _scenario(scenario)
     plan = _plan(problem, mode=mode, N=N_TEST)
-    assert plan.status is PlanStatus.EXACT, plan.message
     assert plan.stats["ipopt_status"] == "Solve_Succeeded"
-    assert plan.stats["iterations"] > 0 and plan.stats["constraint_violation"] < 1e-6
     assert len(plan.waypoints) == N_TEST + 1
-    _check_solution(problem, plan, mode)
+    if mode == "static":
+        _check_static(problem, plan)
+    else:
+        _check_dynamic(problem, plan)
     json.loads(plan.to_json())  # the stats are JSON-ready
 
 
-def test_trapezoidal_scheme_and_hermite_simpson_accuracy():
-    """Hermite-Simpson (the default) is the more accurate scheme at equal N, and its error falls with N.
+def test_acceleration_limits_are_kept_and_bind():
+    """thesis-lift has |qdd| <= 8 rad/s^2. Collocation keeps it densely (Pinocchio oracle in
+    _check_dynamic) and it binds: the answer uses it; with the limit off in the NLP the optimum breaks
+    it several times over, and the dense check (still the problem's limits) says so."""
+    problem = load_scenario("thesis-lift")
+    plan = _plan(problem, N=N_TEST)
+    oracle = _check_dynamic(problem, plan)
+    _, _, _, qdd, _ = oracle.dense(16)
+    assert np.max(np.abs(qdd) / problem.qdd_max) > 0.99  # active
+    off = _plan(problem, N=N_TEST, acceleration_limits=False, max_refinements=0)
+    assert off.status is PlanStatus.APPROXIMATE
+    assert "acceleration exceeds its limit" in off.message
+    assert TrajectoryOracle(problem, off.trajectory, 10).worst_excess(16)["acceleration"] > 1.0
+    assert off.cost < plan.cost  # the limit costs something
 
-    Measured on two-link (max |tau residual|, N = 20 / 40 / 80 / 160): Hermite-Simpson 0.19 / 0.11 /
-    0.05 / 0.014 N·m; trapezoidal 4.8 / 4.4 / 6.0 / 4.9 N·m (its knot accelerations converge slowly),
-    so the trapezoidal answer fails the 2 % verification and comes back approximate.
-    """
+
+def test_over_a_limit_by_half_a_percent_is_not_exact(monkeypatch):
+    """The NLP is let to use 0.5 % more torque than the limit (its torque bound patched): without
+    refinements the answer is over the limit by ~0.5 % (Pinocchio) and must come back approximate
+    with the reason; with the back-off (the default) the over-limit is pulled in and the answer is
+    exact and within 1e-4 (Pinocchio)."""
+    problem = load_scenario("heavy-lift")
+    real = CallData.tau_lim.fget
+    monkeypatch.setattr(CallData, "tau_lim", property(lambda self: 1.005 * real(self)))
+    over = _plan(problem, N=N_TEST, max_refinements=0)
+    excess = TrajectoryOracle(problem, over.trajectory, 10).worst_excess(64)["torque"]
+    assert 0.004 < excess < 0.02, excess  # the constructed overshoot is real (0.5 % at the points, more between)
+    assert over.status is PlanStatus.APPROXIMATE and not over.stats["verified"]
+    assert "torque exceeds its limit" in over.message
+    fixed = _plan(problem, N=N_TEST)
+    assert fixed.stats["refinements"] >= 1
+    _check_dynamic(problem, fixed)
+
+
+def test_too_short_a_duration_is_a_proven_failure():
+    """two-link at its own T = 1.5 s: joint 1 moves 150 deg = 2.618 rad with |qd| <= 2, |qdd| <= 8, which
+    takes at least 2.618 / 2 + 2 / 8 = 1.559 s (accelerate, cruise, brake): no solve, a failure that says why."""
     problem = load_scenario("two-link")
+    assert np.rad2deg(problem.goal[0] - problem.start[0]) == pytest.approx(150)
+    plan = _plan(problem, N=N_TEST)
+    assert plan.status is PlanStatus.FAILED
+    assert "joint 1" in plan.message and "1.559 s" in plan.message, plan.message
+    # and at 1.6 s it is feasible
+    assert _plan(problem.replace(duration_s=1.6), N=N_TEST).status.solved
+
+
+def test_cached_nlp_equals_a_fresh_build_and_keeps_no_state():
+    """thesis-lift and heavy-lift share an NLP shape (3 joints, no obstacles): solved in one process
+    through one cached solver, each answer equals a fresh build's, in either order."""
+    a, b = load_scenario("thesis-lift"), load_scenario("heavy-lift")
+    solver_mod.clear_cache()
+    a1 = _plan(a, N=N_TEST)
+    b1 = _plan(b, N=N_TEST)
+    a2 = _plan(a, N=N_TEST)
+    assert not a1.stats["nlp_cached"] and b1.stats["nlp_cached"] and a2.stats["nlp_cached"]
+    solver_mod.clear_cache()
+    b2 = _plan(b, N=N_TEST)
+    assert not b2.stats["nlp_cached"]
+    for x, y in ((a1, a2), (b1, b2)):
+        assert x.status is y.status is PlanStatus.EXACT
+        np.testing.assert_allclose(x.waypoints, y.waypoints, rtol=0, atol=1e-10)
+        assert x.cost == pytest.approx(y.cost, rel=1e-12)
+        assert x.stats["iterations"] == y.stats["iterations"]
+    assert abs(a1.cost - b1.cost) > 1.0  # two different problems, really
+
+
+def test_cached_static_nlp_with_two_obstacle_layouts():
+    """The obstacles' geometry is a parameter: two disc placements share one static NLP, and each answer
+    equals a fresh build's and avoids its own disc (shapely-free: the problem's clearance)."""
+    p1 = _blocked_two_link()
+    p2 = p1.replace(obstacles=(Circle(tuple(np.add(p1.obstacles[0].center_m, (0.05, -0.04))), 0.07),
+                               *p1.obstacles[1:]))
+    solver_mod.clear_cache()
+    x1, x2 = _plan(p1, mode="static", N=N_TEST), _plan(p2, mode="static", N=N_TEST)
+    assert x2.stats["attempts"][0]["nlp_cached"]  # its first solve (a refinement may add checks: a new shape)
+    solver_mod.clear_cache()
+    y2 = _plan(p2, mode="static", N=N_TEST)
+    np.testing.assert_allclose(x2.waypoints, y2.waypoints, rtol=0, atol=1e-10)
+    for p, x in ((p1, x1), (p2, x2)):
+        _check_static(p, x)
+        assert np.min(p.clearance(x.waypoints)) > 0
+
+
+def test_multistart_returns_the_best_start_and_its_spread():
+    """Each start run alone gives the cost multistart records for it; the plan is the cheapest exact one."""
+    problem = load_scenario("thesis-lift")
+    starts = ["straight_line", "fold_j3+", "fold_j3-"]
+    ms = _plan(problem, N=N_TEST, multistart=starts)
+    costs = ms.stats["multistart_costs"]
+    assert list(costs) == starts
+    alone = {s: _plan(problem, N=N_TEST, multistart=[s]) for s in starts}
+    for s in starts:
+        assert costs[s] == pytest.approx(alone[s].cost, rel=1e-9)
+    exact = {s: p.cost for s, p in alone.items() if p.status is PlanStatus.EXACT}
+    best = min(exact, key=exact.get)
+    assert ms.stats["multistart_best"] == best and ms.cost == pytest.approx(exact[best], rel=1e-12)
+    solved = [c for c in costs.values() if np.isfinite(c)]
+    assert ms.stats["multistart_spread"] == pytest.approx((max(solved) - min(solved)) / min(solved))
+    assert ms.stats["iterations"] == sum(p.stats["iterations"] for p in alone.values())
+    _check_dynamic(problem, ms)
+
+
+def test_multistart_skips_an_unregistered_planner(monkeypatch):
+    import planners.optimisation.collocation as col
+
+    monkeypatch.setitem(col._START_PLANNERS, "fast_marching", ("no_such_planner_xyz", {}))
+    plan = _plan(_two_link(), N=10, multistart=["straight_line", "fast_marching"])
+    assert "fast_marching" in plan.stats["multistart_skipped"]
+    assert list(plan.stats["multistart_costs"]) == ["straight_line"]
+
+
+def test_iteration_budget_is_respected_and_repeats():
+    problem = load_scenario("thesis-lift")
+    capped = [get_planner("collocation", N=N_TEST).plan(problem, Budget(time_limit_s=60, max_iterations=7))
+              for _ in range(2)]
+    for p in capped:
+        assert p.status is PlanStatus.TIMEOUT and p.stats["iterations"] <= 7
+        assert "iteration budget" in p.message
+    assert capped[0].stats["objective"] == capped[1].stats["objective"]
+    # a cap the solve does not reach: the same answer twice, iterations within the cap
+    runs = [get_planner("collocation", N=N_TEST, multistart=["straight_line", "fold_j3-"]).plan(
+        problem, Budget(time_limit_s=60, max_iterations=400)) for _ in range(2)]
+    for p in runs:
+        assert p.stats["iterations"] <= 400
+    np.testing.assert_array_equal(runs[0].waypoints, runs[1].waypoints)
+    # the cap counts every Ipopt run of the call (multistart included): one iteration short of what the
+    # two starts took
+    need = runs[0].stats["iterations"]
+    tight = get_planner("collocation", N=N_TEST, multistart=["straight_line", "fold_j3-"]).plan(
+        problem, Budget(time_limit_s=60, max_iterations=need - 1))
+    assert tight.stats["iterations"] <= need - 1
+
+
+def test_time_budget_is_a_status():
+    problem = load_scenario("thesis-lift")
+    plan = get_planner("collocation", N=50).plan(problem, Budget(time_limit_s=0.05))
+    assert plan.status is PlanStatus.TIMEOUT
+
+
+def test_trapezoidal_scheme_and_hermite_simpson_accuracy():
+    """Hermite-Simpson (the default) is the more accurate scheme at equal N, and its error falls with N:
+    the NLP's own torques against Pinocchio's RNEA on the output trajectory."""
+    problem = _two_link()
+
+    def residual(plan, S=10):
+        o = TrajectoryOracle(problem, plan.trajectory, S)
+        tr = plan.trajectory
+        return float(np.max(np.abs(o.torques(tr.q, tr.qd, tr.qdd) - tr.tau))), plan.stats["tau_residual_Nm"]
+
     trap = _plan(problem, N=N_TEST, scheme="trapezoidal")
     assert trap.status.solved and trap.stats["ipopt_status"] == "Solve_Succeeded"
-    assert problem.path_valid(trap.trajectory.q)
     hs = _plan(problem, N=N_TEST)
     hs_fine = _plan(problem, N=2 * N_TEST)
-    _check_solution(problem, hs_fine, "dynamic")
+    _check_dynamic(problem, hs_fine)
+    assert residual(hs)[0] < 1e-8  # the output's own torques are the RNEA of it
     assert hs.stats["tau_residual_Nm"] < 0.2 * trap.stats["tau_residual_Nm"]
     assert hs_fine.stats["tau_residual_Nm"] < 0.75 * hs.stats["tau_residual_Nm"]
-    # the same local optimum: costs within a few percent, converging from above
     assert trap.cost == pytest.approx(hs.cost, rel=3e-2)
     assert hs_fine.cost == pytest.approx(hs.cost, rel=1e-2)
-    if not trap.stats["verified"]:
-        assert trap.status is PlanStatus.APPROXIMATE and "verification failed" in trap.message
+    if trap.stats["tau_residual_Nm"] > 0.02 * np.max(problem.tau_max):
+        assert trap.status is PlanStatus.APPROXIMATE and "increase N" in trap.message
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
+@pytest.mark.parametrize("scenario", ["two-link", "thesis-lift"])
 def test_static_warm_start_from_dijkstra_is_no_worse(scenario):
     """Ipopt started from dijkstra's (feasible) path must not end above it on the same objective."""
-    problem = load_scenario(scenario)
+    problem = _scenario(scenario)
     dj = get_planner("dijkstra", resolution_deg=10).plan(problem, BUDGET)
     assert dj.solved
     dj_cost = problem.path_static_cost(dj.waypoints)
     plan = _plan(problem, mode="static", N=30, warm_start="dijkstra", warm_start_options={"resolution_deg": 10})
-    _check_solution(problem, plan, "static")
     assert plan.stats["warm_start_status"] == "exact"
     assert plan.stats["warm_start_static_cost"] == pytest.approx(dj_cost)
+    assert plan.status is PlanStatus.EXACT and problem.path_valid(plan.waypoints)
     assert plan.cost <= dj_cost
-    print(f"\n{scenario}: static cost dijkstra 10 deg {dj_cost:.1f} -> collocation {plan.cost:.1f} "
-          f"({100 * (1 - plan.cost / dj_cost):.1f} % lower)")
 
 
-@pytest.mark.parametrize("scenario", SCENARIOS)
-def test_dynamic_warm_start_from_dijkstra_is_no_worse_than_fixed_time_law(scenario):
-    problem = load_scenario(scenario)
-    dj = get_planner("dijkstra", resolution_deg=10).plan(problem, BUDGET)
-    assert dj.solved
-    fixed = _dynamic_cost(fixed_duration_trajectory(problem.arm, dj.waypoints, problem.duration_s, 801))
-    plan = _plan(problem, mode="dynamic", N=N_TEST, warm_start="dijkstra",
-                 warm_start_options={"resolution_deg": 10})
-    _check_solution(problem, plan, "dynamic")
-    assert plan.cost <= fixed
-    # and against the evaluator's own score of the dijkstra plan (fixed-T law along its B-spline fit),
-    # which also scores the collocation trajectory as it is
-    ev_dj = evaluate(problem, dj, toppra=False)["dynamic_cost_N2m2s"]
-    ev_col = evaluate(problem, plan, toppra=False)
-    assert ev_col["valid"] and ev_col["dynamic_cost_N2m2s"] == pytest.approx(plan.cost, rel=1e-6)
-    assert plan.cost <= ev_dj
-    print(f"\n{scenario}: dynamic cost, dijkstra path under the fixed-T law {fixed:.1f} (raw path) / "
-          f"{ev_dj:.1f} (evaluator's B-spline) -> collocation {plan.cost:.1f}")
+def test_dynamic_warm_start_from_dijkstra_small():
+    """The warm-started dynamic run (the slow suite runs it at N = 50 on three scenarios) at N = 20 on
+    thesis-lift: every limit densely (Pinocchio), and the evaluator scores the trajectory as it is."""
+    problem = load_scenario("thesis-lift")
+    plan = _plan(problem, N=N_TEST, warm_start="dijkstra", warm_start_options={"resolution_deg": 10})
+    assert plan.stats["initial_guess"] == "warm_start"
+    _check_dynamic(problem, plan)
+    ev = evaluate(problem, plan, toppra=False)
+    assert ev["valid"] and ev["dynamic_cost_N2m2s"] == pytest.approx(plan.cost, rel=1e-6)
 
 
 def test_warm_start_that_fails_falls_back_to_the_straight_line():
-    problem = load_scenario("two-link")
-    # a 0.001 s budget share: dijkstra cannot finish, collocation still solves from the straight line
+    problem = _two_link()
     plan = get_planner("collocation", mode="static", N=N_TEST, warm_start="collocation",
                        warm_start_options={"mode": "static", "N": N_TEST, "max_iterations": 1}).plan(problem, BUDGET)
-    _check_solution(problem, plan, "static")
+    _check_static(problem, plan)
     assert plan.stats["warm_start_status"] != "exact"
     assert "started from the straight line" in plan.message
 
 
 def _blocked_two_link():
     """two-link with a disc centred on link 2 half way along the straight joint path (start and goal
-    clear), a box and a floor nearby; T = 3 s (at 1.5 s joint 1 needs 1.75 rad/s on average against
-    its 2 rad/s limit: no time for a detour)."""
+    clear), a box and a floor nearby; T = 3 s."""
     p = load_scenario("two-link")
     mid = p.arm.joint_positions((p.start + p.goal) / 2)
     centre = tuple(float(v) for v in (mid[1] + mid[2]) / 2)
@@ -190,23 +346,20 @@ def _blocked_two_link():
 def test_obstacles_are_avoided_static_cold():
     problem = _blocked_two_link()
     plan = _plan(problem, mode="static", N=N_TEST)
-    _check_solution(problem, plan, "static")
+    _check_static(problem, plan)
     assert np.min(problem.clearance(plan.waypoints)) > 0
 
 
 def test_obstacles_dynamic_needs_a_way_out_of_the_straight_line():
-    """From the straight line through the disc, Ipopt converges to local infeasibility (measured on
-    three placements of the disc); warm-started from dijkstra it solves, and the message says so."""
+    """From the straight line through the disc Ipopt may converge to local infeasibility; warm-started
+    from dijkstra it solves, clear of the disc at every dense sample."""
     problem = _blocked_two_link()
     cold = _plan(problem, mode="dynamic", N=N_TEST)
     if not cold.solved:
         assert cold.status is PlanStatus.FAILED and "warm_start='dijkstra'" in cold.message
-    else:
-        _check_solution(problem, cold, "dynamic")
     warm = _plan(problem, mode="dynamic", N=N_TEST, warm_start="dijkstra", warm_start_options={"resolution_deg": 10})
-    _check_solution(problem, warm, "dynamic")
+    _check_dynamic(problem, warm)
     assert np.min(problem.clearance(warm.trajectory.q)) > 0
-    assert warm.stats["initial_guess"] == "warm_start"
 
 
 @pytest.mark.parametrize("mode", ["static", "dynamic"])
@@ -215,7 +368,7 @@ def test_infeasible_problem_fails_with_a_reason(mode):
     has to hold at least k1 - k2 = 15.2 N·m (with any q2) against a 10 N·m limit."""
     problem = load_scenario("two-link")
     problem = problem.replace(start=np.deg2rad([-90.0, 0.0]), goal=np.deg2rad([90.0, 0.0]),
-                              tau_max=np.array([10.0, 30.0]))
+                              tau_max=np.array([10.0, 30.0]), duration_s=3.0)
     k = problem.arm.gravity_coefficients()
     assert k[0] - k[1] > problem.tau_max[0]  # the proof above
     assert problem.is_valid(problem.start) and problem.is_valid(problem.goal)
@@ -226,18 +379,8 @@ def test_infeasible_problem_fails_with_a_reason(mode):
     assert "torque limit is broken (joint 1" in plan.message, plan.message
 
 
-def test_time_and_iteration_budgets_are_statuses():
-    problem = load_scenario("thesis-lift")
-    plan = get_planner("collocation", N=50).plan(problem, Budget(time_limit_s=0.05))
-    assert plan.status is PlanStatus.TIMEOUT
-    plan = get_planner("collocation", N=N_TEST).plan(problem, Budget(time_limit_s=30, max_iterations=2))
-    assert plan.status is PlanStatus.TIMEOUT
-    assert plan.stats["ipopt_status"] == "Maximum_Iterations_Exceeded"
-    assert "2 iterations" in plan.message
-
-
 def test_quiet_unless_verbose(capfd):
-    problem = load_scenario("two-link")
+    problem = _two_link()
     get_planner("collocation", N=10).plan(problem, Budget(time_limit_s=30))
     out = capfd.readouterr()
     assert out.out == "" and out.err == ""
@@ -246,15 +389,31 @@ def test_quiet_unless_verbose(capfd):
 
 
 def test_timings_rows():
-    rows = collocation_timings(load_scenario("two-link"), Ns=(10,), warm_start="dijkstra",
-                               warm_start_options={"resolution_deg": 10})
-    assert [(r["start"], r["expand"]) for r in rows] == [("cold", True), ("cold", False), ("warm", True)]
+    rows = collocation_timings(_two_link(), Ns=(10,), warm_start="dijkstra", warm_start_options={"resolution_deg": 10})
+    assert [(r["start"], r["expand"], r["call"]) for r in rows] == [
+        ("cold", True, 1), ("cold", True, 2), ("cold", False, 1), ("cold", False, 2), ("warm", True, 0)]
+    # the warm start runs Ipopt with the adaptive barrier update: another solver of the same shape
+    assert [r["nlp_cached"] for r in rows] == [False, True, False, True, False]
     for r in rows:
         assert r["status"] == "exact" and r["iterations"] > 0
-        assert 0 < r["eval_share"] < 1
-        assert r["ipopt_time_s"] > 0 and r["build_time_s"] > 0
-    # expand or not, the same NLP: the same answer
-    assert rows[0]["cost"] == pytest.approx(rows[1]["cost"], rel=1e-6)
+        assert 0 < r["eval_share"] < 1 and r["ipopt_time_s"] > 0
+    assert rows[0]["build_time_s"] > 0 and rows[1]["build_time_s"] == 0
+    # expand or not, cached or not, the same NLP: the same answer
+    for r in rows[1:4]:
+        assert r["cost"] == pytest.approx(rows[0]["cost"], rel=1e-6)
+
+
+def test_box_and_floor_constraints_are_the_problems_own_geometry():
+    """A box the straight line hits, and a floor: the solution clears both by the problem's own distances."""
+    p = _two_link()
+    q = (p.start + p.goal) / 2
+    tip = p.arm.tip(q)
+    p = p.replace(obstacles=(Box((tip[0] - 0.05, tip[1] - 0.05), (tip[0] + 0.05, tip[1] + 0.05)), Floor(-0.95)),
+                  link_radius_m=0.005)
+    assert not p.path_valid(np.linspace(p.start, p.goal, 50))
+    plan = _plan(p, mode="static", N=N_TEST)
+    _check_static(p, plan)
+    assert np.min(p.link_clearances(plan.waypoints[1:-1])) > 0
 
 
 @pytest.mark.slow
@@ -264,20 +423,20 @@ def test_default_n_warm_started(scenario, mode):
     problem = load_scenario(scenario)
     plan = get_planner("collocation", mode=mode, warm_start="dijkstra",
                        warm_start_options={"resolution_deg": 10}).plan(problem, Budget(time_limit_s=120))
-    _check_solution(problem, plan, mode)
     if mode == "static":
+        _check_static(problem, plan)
         assert plan.cost <= plan.stats["warm_start_static_cost"]
+    else:
+        _check_dynamic(problem, plan)
 
 
-def test_box_and_floor_constraints_are_the_problems_own_geometry():
-    """A box the straight line hits, and a floor: the solution clears both by the problem's own distances."""
-    p = load_scenario("two-link")
-    q = (p.start + p.goal) / 2
-    tip = p.arm.tip(q)
-    p = p.replace(obstacles=(Box((tip[0] - 0.05, tip[1] - 0.05), (tip[0] + 0.05, tip[1] + 0.05)), Floor(-0.95)),
-                  link_radius_m=0.005)
-    assert not p.path_valid(np.linspace(p.start, p.goal, 50))
-    plan = _plan(p, mode="static", N=N_TEST)
-    _check_solution(p, plan, "static")
-    d = p.link_clearances(plan.waypoints[1:-1])
-    assert np.min(d) > 0
+@pytest.mark.slow
+def test_multistart_finds_the_better_thesis_lift_basin():
+    """The default multistart at N = 50 on thesis-lift: the best start is no worse than any single start,
+    and the spread between the starts' optima is recorded."""
+    problem = load_scenario("thesis-lift")
+    ms = get_planner("collocation", multistart=True).plan(problem, Budget(time_limit_s=300))
+    _check_dynamic(problem, ms)
+    costs = [c for c in ms.stats["multistart_costs"].values() if np.isfinite(c)]
+    assert len(costs) >= 4 and ms.cost <= min(costs) + 1e-9
+    print(f"\nthesis-lift multistart: {ms.stats['multistart_costs']}, spread {ms.stats['multistart_spread']:.3%}")

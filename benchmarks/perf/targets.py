@@ -73,6 +73,17 @@ def perf_targets(rows: list[dict]) -> list[dict]:
             add("rrt", f"RRT* torque / path-length iterations/s ({config}, {how})", r.get("ratio_vs_length"), ">=",
                 0.5, f"{_fmt(r.get('iterations_per_s'))} it/s, {_fmt(r.get('calls_per_iteration'))} cost calls/it")
 
+    from benchmarks.perf.collocation import SCENARIO as COL_SCENARIO
+    from benchmarks.perf.collocation import TARGET_N
+
+    case = f"{COL_SCENARIO}:N={TARGET_N}"
+    col = _find(rows, section="collocation", case=case, run="cold, expand=on, call 2") or {}
+    first = _find(rows, section="collocation", case=case, run="cold, expand=on") or {}
+    add("collocation", f"collocation dynamic N={TARGET_N} {COL_SCENARIO}, 2nd call in a process, end to end (s)",
+        col.get("total_time_s"), "<=", 0.3,
+        f"cpu {_fmt(col.get('cpu_time_s'))} s, {_fmt(col.get('iterations'))} iterations, "
+        f"first call {_fmt(first.get('total_time_s'))} s", f"needs N = {TARGET_N} (not run with --quick)")
+
     s = _find(rows, section="suite") or {}
     add("suite", f"default suite wall time, --jobs {SUITE_JOBS} (s)",
         s.get("wall_time_s") if s.get("status") == "ok" else None, "<=", 300.0,

@@ -73,6 +73,26 @@ class _Counter:
         return None if self.cap is None else max(self.cap - self.used, 0)
 
 
+def _too_short(problem: Problem, opt: CollocationOptions) -> str:
+    """Why no rest-to-rest motion of duration T exists, when a joint alone proves it; else "".
+
+    A joint moving D rad from rest to rest with |qd| <= V and |qdd| <= A needs at least
+    2 sqrt(D / A) (D <= V^2 / A: it never reaches V) or D / V + V / A (accelerate, cruise, brake).
+    """
+    T = float(problem.duration_s)
+    for j, D in enumerate(np.abs(problem.goal - problem.start)):
+        V = np.inf if problem.qd_max is None else float(problem.qd_max[j])
+        A = np.inf if (problem.qdd_max is None or not opt.acceleration_limits) else float(problem.qdd_max[j])
+        if not np.isfinite(V) and not np.isfinite(A):
+            continue
+        t = (D / V if not np.isfinite(A) else 2 * np.sqrt(D / A) if D <= V * V / A else D / V + V / A)
+        if t > T * (1 + 1e-9):
+            return (f"infeasible at T = {T:g} s: joint {j + 1} must move {np.rad2deg(D):.4g} deg from rest to rest, "
+                    f"which takes at least {t:.4g} s under its speed limit {V:g} rad/s and acceleration limit "
+                    f"{A:g} rad/s^2")
+    return ""
+
+
 @register_planner
 class CollocationPlanner(Planner):
     """CasADi/Ipopt direct collocation: static path optimisation or min integral tau^2 dt at fixed T.
@@ -102,6 +122,11 @@ class CollocationPlanner(Planner):
             stats.update(ipopt_status="not_run", iterations=0)
             return Plan(PlanStatus.EXACT, waypoints=wp, cost=problem.path_static_cost(wp), stats=stats,
                         message="start equals goal")
+        if opt.mode == "dynamic":
+            why = _too_short(problem, opt)
+            if why:
+                stats.update(ipopt_status="not_run", iterations=0)
+                return Plan(PlanStatus.FAILED, stats=stats, message=why)
         counter = _Counter(budget.max_iterations)
         names = opt.start_names()
         if not names:

@@ -51,7 +51,10 @@ class CollocationOptions(PlannerOptions):
         torque_margin: fraction of tau_max kept in reserve at the collocation points, so that the
             limits still hold between them.
         clearance_margin_m: extra clearance from obstacles at the collocation points, m.
-        speed_margin: fraction of qd_max (and of qdd_max) kept in reserve at the collocation points.
+        speed_margin: fraction of qd_max (and of qdd_max) kept in reserve at the collocation points and the
+            7 points inside every interval where they are imposed. Measured on thesis-lift at N = 50: with 0
+            the quintic between those points overshoots the acceleration limit by ~0.2 % and the speed limit
+            by ~0.02 %, which costs two back-off re-solves (23 + 21 + 21 iterations); with 3e-3, one solve.
         elastic_weight: weight (per metre, on the objective scaled to 1 at the guess) of slacks that let
             the obstacle constraints give way during the solve (elastic mode); 0 (default) keeps them
             hard. Elastic mode makes a start through an obstacle well conditioned, but a link piercing a
@@ -71,7 +74,7 @@ class CollocationOptions(PlannerOptions):
         verify_samples: samples per interval of the output trajectory.
         check_samples: samples per interval of the dense check (torque, speed, acceleration, bounds).
         verify_tolerance: allowed relative excess of every limit on the dense check: |tau| over tau_max,
-            |qd| over qd_max, |qdd| over qdd_max, q beyond its bounds (relative to the joint's range).
+            |qd| over qd_max, |qdd| over qdd_max (a joint bound is kept strictly: ``problem.is_valid``).
         residual_tolerance: allowed max |tau(output) - tau(collocated)| / max tau_max: how far the NLP's
             own torques may be from the output trajectory's (a discretisation error, not a limit; above
             it the answer is ``approximate``: increase N).
@@ -94,12 +97,12 @@ class CollocationOptions(PlannerOptions):
     torque_margin: float = 1e-3
     clearance_margin_m: float = 1e-3
     acceleration_limits: bool = True
-    speed_margin: float = 0.0
+    speed_margin: float = 3e-3
     elastic_weight: float = 0.0
     max_refinements: int = 3
     segment_checks: int = 1
     verify_samples: int = 10
-    check_samples: int = 40
+    check_samples: int = 100
     verify_tolerance: float = 1e-4
     residual_tolerance: float = 0.02
     ipopt_options: dict[str, Any] | None = None

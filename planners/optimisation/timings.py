@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import time
 from typing import TYPE_CHECKING, Any
 
 from planners.base import Budget, UnknownPlannerError, get_planner
@@ -36,7 +37,8 @@ def collocation_timings(
         ipopt_status, iterations, build_time_s (NLP graph), solver_setup_time_s (nlpsol, incl. the SX
         expansion; 0 when cached), ipopt_time_s, per-iteration ms, eval_share (share of Ipopt's wall
         time spent in CasADi's function and derivative evaluations), eval times per kind,
-        warm_start_time_s, total_time_s (the planner call), cost and tau_residual_Nm.
+        warm_start_time_s, total_time_s (the planner call, wall), cpu_time_s (its process CPU time: the
+        figure to read on a loaded machine), cost and tau_residual_Nm.
     """
     runs: list[tuple[str, bool, int]] = []
     for e in expand_variants:
@@ -55,7 +57,9 @@ def collocation_timings(
                 opts.update(warm_start=warm_start, warm_start_options=dict(warm_start_options or {}))
             if call == 1:
                 clear_cache()
+            c0 = time.process_time()
             plan = get_planner("collocation", **opts).plan(problem, Budget(time_limit_s=time_limit_s))
+            cpu = time.process_time() - c0
             st = plan.stats
             ev = st.get("eval_time_s", {})
             iters = int(st.get("iterations", 0))
@@ -71,7 +75,7 @@ def collocation_timings(
                 "eval_share": st.get("eval_share", math.nan),
                 **{f"t_{k}_s": ev.get(k, math.nan) for k in EVAL_KEYS},
                 "warm_start_time_s": st.get("warm_start_time_s", 0.0),
-                "total_time_s": st.get("solve_time_s", math.nan),
+                "total_time_s": st.get("solve_time_s", math.nan), "cpu_time_s": cpu,
                 "cost": plan.cost, "tau_residual_Nm": st.get("tau_residual_Nm", math.nan),
             })
     return rows

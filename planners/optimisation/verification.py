@@ -42,7 +42,7 @@ SLACK_TOL_M = 1e-6
 FINISH_KEYS = ("verified", "dense_valid", "tau_residual_Nm", "tau_residual_rel", "dynamic_cost_dense",
                "dynamic_cost_nlp", "dense_torque_excess", "dense_static_torque_excess", "dense_speed_excess",
                "dense_acceleration_excess", "dense_bound_excess", "dense_excess_by_joint",
-               "dense_min_clearance_m", "bound_clip_rad", "static_cost", "static_cost_exact",
+               "dense_min_clearance_m", "static_cost", "static_cost_exact",
                "segment_length_rad", "spacing_residual_rad", "objective", "constraint_violation",
                "ipopt_status", "elastic_slack_m")
 
@@ -141,13 +141,6 @@ def finish_dynamic(problem: Problem, opt: CollocationOptions, layout: Layout, d:
     t, q, qd, qdd = dense_quintic(tk, *kn, opt.verify_samples)
     problems: list[str] = []
     rng = problem.q_max - problem.q_min
-    # the quintic may leave a joint bound it touches by a hair between the knots: clip what is within
-    # the tolerance (the dense check below judges the rest)
-    q_in = np.clip(q, problem.q_min, problem.q_max)
-    clip = np.max(np.abs(q_in - q), axis=0)
-    stats["bound_clip_rad"] = float(np.max(clip))
-    if np.all(clip <= opt.verify_tolerance * rng):
-        q = q_in
     tau = arm.inverse_dynamics(q, qd, qdd)
     tau_sol = dense_torque(tau_cols, hs, opt.verify_samples)
     resid = float(np.max(np.abs(tau - tau_sol)))
@@ -179,10 +172,12 @@ def finish_dynamic(problem: Problem, opt: CollocationOptions, layout: Layout, d:
             problems.append(f"between the knots joint {j + 1}'s {word} exceeds its limit by {100 * ex[j]:.3g} %")
     bex = np.max(np.maximum(qc - problem.q_max, problem.q_min - qc), axis=0)
     bex_rel = np.where(np.isfinite(rng), bex / np.where(np.isfinite(rng), rng, 1.0), -np.inf)
-    by_joint["bound_rad"] = np.where(bex_rel > opt.verify_tolerance, bex, 0.0).tolist()
+    # a configuration beyond a joint bound is invalid however little (``problem.is_valid``): any excursion
+    # is backed off, not only those above the tolerance
+    by_joint["bound_rad"] = np.maximum(bex, 0.0).tolist()
     stats["dense_bound_excess"] = float(np.max(bex_rel))
-    if np.max(bex_rel) > opt.verify_tolerance:
-        j = int(np.argmax(bex_rel))
+    if np.max(bex) > 1e-12:
+        j = int(np.argmax(bex))
         problems.append(f"the trajectory leaves joint {j + 1}'s bounds by {np.rad2deg(bex[j]):.3g} deg")
     by_joint["static_torque"] = _dense_margins(problem, qc, stats).tolist()
     if stats["dense_static_torque_excess"] > opt.verify_tolerance:
@@ -276,7 +271,7 @@ def tightened(opt: CollocationOptions, backoff: Backoff,
     moved |= pull(new.qdd, by.get("acceleration"))
     if "bound_rad" in by:
         b = np.asarray(by["bound_rad"], dtype=float)
-        hit = b > 0
+        hit = b > 1e-12
         new.q_rad[hit] += 1.5 * b[hit] + 1e-6
         moved |= bool(np.any(hit))
     if not changes and not moved:
