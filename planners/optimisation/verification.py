@@ -6,8 +6,9 @@ so qd = dq/dt and qdd = dqd/dt exactly (C2), sampled ``verify_samples`` times pe
 tau = ``arm.inverse_dynamics`` of it; ``plan.cost`` its integral of ||W tau||^2 dt (trapezoid rule
 on the samples), the NLP's own quadrature in ``stats["objective"]``. The dense check evaluates the
 same interpolant ``check_samples`` times per interval and holds every limit of the problem to
-``verify_tolerance`` (relative): |tau_j| <= tau_max_j (RNEA on the dense samples), |qd_j| <=
-qd_max_j, |qdd_j| <= qdd_max_j, the joint bounds (relative to the joint's range), the static torques
+``verify_tolerance`` (relative), on those samples and where a joint's speed or acceleration peaks
+(the roots of the interval's polynomials): |tau_j| <= tau_max_j (RNEA), |qd_j| <= qd_max_j, |qdd_j|
+<= qdd_max_j, the joint bounds (relative to the joint's range), the static torques
 of every configuration; ``problem.path_valid`` must hold on the output samples. The NLP's own
 torques, interpolated as the scheme assumes, must match the dense RNEA within
 ``residual_tolerance`` x max tau_max (``tau_residual_Nm``), else the discretisation is too coarse.
@@ -60,6 +61,40 @@ def dense_quintic(tk: np.ndarray, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray
     t = (tk[:-1, None] + fr[None, :] * h).reshape(-1)
     q, qd, qdd = (np.vstack([p, last[-1:]]) for p, last in zip(parts, (Q, QD, QDD), strict=True))
     return np.append(t, tk[-1]), q, qd, qdd
+
+
+def extremum_samples(tk: np.ndarray, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray) -> tuple[np.ndarray, ...]:
+    """q, qd, qdd (m, n) of the quintic Hermite through the knots where some joint's speed or acceleration
+    peaks inside an interval: the real roots in (0, 1) of its second and third derivatives in s (a cubic
+    and a quadratic).
+
+    Sampling alone misses such peaks: measured on thesis-lift at N = 20, 100 samples per interval put an
+    acceleration 0.5e-4 (relative) below its true peak.
+    """
+    h = tk[1] - tk[0]
+    s6 = np.linspace(0.0, 1.0, 6)
+    vals = np.stack([quintic_at(Q.T, QD.T, QDD.T, f, h) for f in s6])  # (6, n, N)
+    C = np.linalg.solve(np.vander(s6, 6, increasing=True), vals.reshape(6, -1)).reshape(vals.shape)
+    k = np.arange(6.0)
+    d2 = (k[2:] * (k[2:] - 1))[:, None, None] * C[2:]  # coefficients of d2q/ds2 (s^0..s^3)
+    d3 = (k[3:] * (k[3:] - 1) * (k[3:] - 2))[:, None, None] * C[3:]
+    where: list[tuple[int, float]] = []
+    for j in range(C.shape[1]):
+        for i in range(C.shape[2]):
+            for poly in (d2[:, j, i], d3[:, j, i]):
+                r = np.roots(poly[::-1]) if np.any(np.abs(poly[1:]) > 0) else np.zeros(0)
+                where += [(i, float(x.real)) for x in r if abs(x.imag) < 1e-12 and 0.0 < x.real < 1.0]
+    n = Q.shape[1]
+    if not where:
+        return np.zeros((0, n)), np.zeros((0, n)), np.zeros((0, n))
+    idx = np.array([w[0] for w in where])
+    sv = np.array([w[1] for w in where])
+    P = sv[:, None] ** k[None, :]  # (m, 6)
+    P1 = np.hstack([np.zeros((len(sv), 1)), k[1:] * sv[:, None] ** (k[1:] - 1)])
+    P2 = np.hstack([np.zeros((len(sv), 2)), k[2:] * (k[2:] - 1) * sv[:, None] ** (k[2:] - 2)])
+    Ci = C[:, :, idx]  # (6, n, m)
+    q = np.einsum("mk,knm->mn", P, Ci)
+    return q, np.einsum("mk,knm->mn", P1, Ci) / h, np.einsum("mk,knm->mn", P2, Ci) / h**2
 
 
 def dense_torque(tau_cols: np.ndarray, hs: bool, S: int) -> np.ndarray:
@@ -157,6 +192,7 @@ def finish_dynamic(problem: Problem, opt: CollocationOptions, layout: Layout, d:
 
     # the dense check, every limit of the problem
     _, qc, qdc, qddc = dense_quintic(tk, *kn, opt.check_samples)
+    qc, qdc, qddc = (np.vstack([a, b]) for a, b in zip((qc, qdc, qddc), extremum_samples(tk, *kn), strict=True))
     tauc = arm.inverse_dynamics(qc, qdc, qddc)
     by_joint: dict[str, list[float]] = {}
     checks = [("torque", tauc, problem.tau_max, "torque"), ("speed", qdc, problem.qd_max, "speed"),
@@ -279,5 +315,5 @@ def tightened(opt: CollocationOptions, backoff: Backoff,
     return (dataclasses.replace(opt, **changes) if changes else opt), new
 
 
-__all__ = ["FINISH_KEYS", "SLACK_TOL_M", "dense_quintic", "dense_torque", "densify", "finish_dynamic",
-           "finish_static", "first_invalid", "package", "tightened"]
+__all__ = ["FINISH_KEYS", "SLACK_TOL_M", "dense_quintic", "dense_torque", "densify", "extremum_samples",
+           "finish_dynamic", "finish_static", "first_invalid", "package", "tightened"]
