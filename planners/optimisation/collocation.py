@@ -260,7 +260,8 @@ class CollocationPlanner(Planner):
         layout_prev = None
         plan: Plan | None = None
         for attempt in range(opt.max_refinements + 1):
-            entry, cached = get_solver(problem, run_opt, warm or attempt > 0, budget.verbose)
+            # refinements re-solve with the same solver (same Ipopt options): one solver per shape
+            entry, cached = get_solver(problem, run_opt, warm, budget.verbose)
             layout = entry.layout
             if not cached:
                 stats["build_time_s"] += entry.build_time_s

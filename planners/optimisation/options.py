@@ -28,7 +28,8 @@ class CollocationOptions(PlannerOptions):
             mode), is the initial guess. None: the straight joint-space line.
         warm_start_options: options of the warm-start planner, e.g. ``{"resolution_deg": 10}``.
         warm_start_fraction: share of the budget's time the warm-start planner may use, (0, 1).
-        multistart: False (one start), True (the starts of ``MULTISTART_DEFAULT``) or a list of start
+        multistart: False (one start), True (the starts of ``MULTISTART_DEFAULT``, and ``"warm_start"``
+            when the ``warm_start`` option is set) or a list of start
             names: ``"straight_line"``, ``"lattice"`` (``dijkstra``'s path, options in
             ``multistart_options["lattice"]``, default 10 deg), ``"fast_marching"`` (skipped when that
             planner is not registered), ``"warm_start"`` (the ``warm_start`` planner's path), ``"folds"``
@@ -166,7 +167,7 @@ class CollocationOptions(PlannerOptions):
         if ms is False or ms is None:
             return []
         if ms is True:
-            return list(MULTISTART_DEFAULT)
+            return list(MULTISTART_DEFAULT) + (["warm_start"] if self.warm_start is not None else [])
         if not isinstance(ms, list | tuple) or not ms or not all(isinstance(s, str) for s in ms):
             raise ValueError(f"multistart must be true, false or a non-empty list of start names, got {ms!r}")
         known = ("straight_line", "lattice", "fast_marching", "warm_start", "folds")
