@@ -431,9 +431,11 @@ def test_default_n_warm_started(scenario, mode):
 
 
 @pytest.mark.slow
-def test_multistart_finds_the_better_thesis_lift_basin():
-    """The default multistart at N = 50 on thesis-lift: the best start is no worse than any single start,
-    and the spread between the starts' optima is recorded."""
+def test_default_multistart_at_default_n():
+    """The default multistart at N = 50 on thesis-lift: every start exact and densely within the limits
+    where it wins, the best no worse than any start, the spread recorded. (Without acceleration limits
+    thesis-lift has two basins, 3353.6 and 3508, the wrist folded either way; under |qdd| <= 8 rad/s^2
+    the starts' optima lie within 0.02 % of each other, at ~4096.5.)"""
     problem = load_scenario("thesis-lift")
     ms = get_planner("collocation", multistart=True).plan(problem, Budget(time_limit_s=300))
     _check_dynamic(problem, ms)
