@@ -432,8 +432,8 @@ def test_default_n_warm_started(scenario, mode):
 
 @pytest.mark.slow
 def test_default_multistart_at_default_n():
-    """The default multistart at N = 50 on thesis-lift: every start exact and densely within the limits
-    where it wins, the best no worse than any start, the spread recorded. (Without acceleration limits
+    """The default multistart at N = 50 on thesis-lift: every start ends exact, the winner keeps every
+    limit densely (Pinocchio), it is no worse than any start, the spread is recorded. (Without acceleration limits
     thesis-lift has two basins, 3353.6 and 3508, the wrist folded either way; under |qdd| <= 8 rad/s^2
     the starts' optima lie within 0.02 % of each other, at ~4096.5.)"""
     problem = load_scenario("thesis-lift")
@@ -441,4 +441,5 @@ def test_default_multistart_at_default_n():
     _check_dynamic(problem, ms)
     costs = [c for c in ms.stats["multistart_costs"].values() if np.isfinite(c)]
     assert len(costs) >= 4 and ms.cost <= min(costs) + 1e-9
+    assert set(ms.stats["multistart_status"].values()) == {"exact"}
     print(f"\nthesis-lift multistart: {ms.stats['multistart_costs']}, spread {ms.stats['multistart_spread']:.3%}")
