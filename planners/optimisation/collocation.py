@@ -35,8 +35,11 @@ is broken between the collocation points, that limit is backed off there by the 
 and the NLP re-solved from the answer (``max_refinements`` times); still broken, the answer is
 ``approximate`` with the reason. A local method started from a straight line through an obstacle
 can converge to local infeasibility: start it from a global planner's path (``warm_start``), or
-several starts (``multistart``), since the problem has several local optima (on thesis-lift, dynamic
-mode, 3353.6 and 3508, the wrist folded one way or the other).
+several starts (``multistart``), since the problems have several local optima. Measured (N = 50,
+``multistart = true``): thesis-lift static from the straight line 10832, from the lattice path 5323,
+from a wrist fold 6158; heavy-lift static 18557 / 17348 / 18371; thesis-lift dynamic without its
+acceleration limit has two optima 4.9 % apart (3353.6 and 3508, the wrist folded either way), with
+it the six starts end within 0.02 % (4096.5-4097.7).
 """
 
 from __future__ import annotations
