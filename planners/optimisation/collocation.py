@@ -21,6 +21,7 @@ The parts, where a reader would look for them:
 - :mod:`~planners.optimisation.guesses`: initial paths (straight line, folds) and their timing;
 - :mod:`~planners.optimisation.transcription` (+ :mod:`~planners.optimisation.separation` for the
   obstacles): the NLP, built once per shape with every number a parameter or a bound;
+- :mod:`~planners.optimisation.hermite`: the quintic Hermite interpolant (output trajectory, checks);
 - :mod:`~planners.optimisation.solver`: one Ipopt solver per shape and process, budgets;
 - :mod:`~planners.optimisation.verification`: the output trajectory, the dense check of every
   limit (within ``verify_tolerance`` = 1e-4), the status, the back-off of a broken limit;

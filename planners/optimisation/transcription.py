@@ -43,6 +43,7 @@ import numpy as np
 from dynamics.symbolic import forward_kinematics_expr, inverse_dynamics_expr, static_torques_expr
 from planners.base import PlannerOptionError
 from planners.optimisation.guesses import arc_length, resample, timed_guess
+from planners.optimisation.hermite import knots, quintic_at
 from planners.optimisation.separation import (
     add_obstacle_constraints,
     declare_separating,
@@ -349,30 +350,6 @@ def static_torque_function(n: int) -> Any:
     return _functions(n)["static"]
 
 
-def knots(X: Any, hs: bool) -> Any:
-    """The knot columns of a collocation matrix (every other column for Hermite-Simpson)."""
-    return X[:, ::2] if hs else X
-
-
-def quintic_at(Q: Any, QD: Any, QDD: Any, s: float, h: Any, deriv: int = 0) -> Any:
-    """The quintic Hermite interpolant of knot values (q, qd, qdd), each (n, N+1), at fraction s of every
-    interval of length h: (n, N) values of q (deriv 0), qd (1) or qdd (2). Linear in the knot values;
-    works on numpy arrays and CasADi matrices alike (h may be symbolic)."""
-    basis = (
-        (1 - 10 * s**3 + 15 * s**4 - 6 * s**5, -30 * s**2 + 60 * s**3 - 30 * s**4, -60 * s + 180 * s**2 - 120 * s**3),
-        (s - 6 * s**3 + 8 * s**4 - 3 * s**5, 1 - 18 * s**2 + 32 * s**3 - 15 * s**4, -36 * s + 96 * s**2 - 60 * s**3),
-        (0.5 * s**2 - 1.5 * s**3 + 1.5 * s**4 - 0.5 * s**5, s - 4.5 * s**2 + 6 * s**3 - 2.5 * s**4,
-         1 - 9 * s + 18 * s**2 - 10 * s**3),
-        (10 * s**3 - 15 * s**4 + 6 * s**5, 30 * s**2 - 60 * s**3 + 30 * s**4, 60 * s - 180 * s**2 + 120 * s**3),
-        (-4 * s**3 + 7 * s**4 - 3 * s**5, -12 * s**2 + 28 * s**3 - 15 * s**4, -24 * s + 84 * s**2 - 60 * s**3),
-        (0.5 * s**3 - s**4 + 0.5 * s**5, 1.5 * s**2 - 4 * s**3 + 2.5 * s**4, 3 * s - 12 * s**2 + 10 * s**3),
-    )
-    H = [bf[deriv] for bf in basis]
-    v = (H[0] * Q[:, :-1] + H[1] * h * QD[:, :-1] + H[2] * h**2 * QDD[:, :-1]
-         + H[3] * Q[:, 1:] + H[4] * h * QD[:, 1:] + H[5] * h**2 * QDD[:, 1:])
-    return v / h**deriv
-
-
 def _check_fractions(key: ShapeKey) -> tuple[float, ...]:
     chk = [j / (key.segment_checks + 1) for j in range(1, key.segment_checks + 1)]
     return tuple(fr for fr in chk if not (key.hs and abs(fr - 0.5) < 1e-12))
@@ -610,4 +587,4 @@ def objective_scale(layout: Layout, x0: np.ndarray, values: dict[str, Any], d: C
 
 
 __all__ = ["Backoff", "Builder", "CallData", "Layout", "ShapeKey", "arm_parameters", "build_layout", "call_data",
-           "initial_point", "knots", "objective_scale", "quintic_at", "static_torque_function"]
+           "initial_point", "objective_scale", "static_torque_function"]

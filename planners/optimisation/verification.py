@@ -30,7 +30,8 @@ import numpy as np
 
 from dynamics.trajectory import Trajectory
 from planners.base import Plan, PlanStatus
-from planners.optimisation.transcription import Backoff, arm_parameters, knots, quintic_at, static_torque_function
+from planners.optimisation.hermite import dense_quintic, dense_torque, extremum_samples, knots
+from planners.optimisation.transcription import Backoff, arm_parameters, static_torque_function
 
 if TYPE_CHECKING:
     from planners.optimisation.options import CollocationOptions
@@ -46,66 +47,6 @@ FINISH_KEYS = ("verified", "dense_valid", "tau_residual_Nm", "tau_residual_rel",
                "dense_min_clearance_m", "static_cost", "static_cost_exact",
                "segment_length_rad", "spacing_residual_rad", "objective", "constraint_violation",
                "ipopt_status", "elastic_slack_m")
-
-
-def dense_quintic(tk: np.ndarray, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray,
-                  S: int) -> tuple[np.ndarray, ...]:
-    """Samples of the quintic Hermite through knots at times tk (m,) with values (m, n): S per interval.
-
-    Returns t (N S + 1,), q, qd, qdd (N S + 1, n).
-    """
-    h = tk[1] - tk[0]
-    fr = np.arange(S) / S
-    parts = [np.stack([quintic_at(Q.T, QD.T, QDD.T, f, h, d).T for f in fr], axis=1).reshape(-1, Q.shape[1])
-             for d in range(3)]
-    t = (tk[:-1, None] + fr[None, :] * h).reshape(-1)
-    q, qd, qdd = (np.vstack([p, last[-1:]]) for p, last in zip(parts, (Q, QD, QDD), strict=True))
-    return np.append(t, tk[-1]), q, qd, qdd
-
-
-def extremum_samples(tk: np.ndarray, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray) -> tuple[np.ndarray, ...]:
-    """q, qd, qdd (m, n) of the quintic Hermite through the knots where some joint's speed or acceleration
-    peaks inside an interval: the real roots in (0, 1) of its second and third derivatives in s (a cubic
-    and a quadratic).
-
-    Sampling alone misses such peaks: measured on thesis-lift at N = 20, 100 samples per interval put an
-    acceleration 0.5e-4 (relative) below its true peak.
-    """
-    h = tk[1] - tk[0]
-    s6 = np.linspace(0.0, 1.0, 6)
-    vals = np.stack([quintic_at(Q.T, QD.T, QDD.T, f, h) for f in s6])  # (6, n, N)
-    C = np.linalg.solve(np.vander(s6, 6, increasing=True), vals.reshape(6, -1)).reshape(vals.shape)
-    k = np.arange(6.0)
-    d2 = (k[2:] * (k[2:] - 1))[:, None, None] * C[2:]  # coefficients of d2q/ds2 (s^0..s^3)
-    d3 = (k[3:] * (k[3:] - 1) * (k[3:] - 2))[:, None, None] * C[3:]
-    where: list[tuple[int, float]] = []
-    for j in range(C.shape[1]):
-        for i in range(C.shape[2]):
-            for poly in (d2[:, j, i], d3[:, j, i]):
-                r = np.roots(poly[::-1]) if np.any(np.abs(poly[1:]) > 0) else np.zeros(0)
-                where += [(i, float(x.real)) for x in r if abs(x.imag) < 1e-12 and 0.0 < x.real < 1.0]
-    n = Q.shape[1]
-    if not where:
-        return np.zeros((0, n)), np.zeros((0, n)), np.zeros((0, n))
-    idx = np.array([w[0] for w in where])
-    sv = np.array([w[1] for w in where])
-    P = sv[:, None] ** k[None, :]  # (m, 6)
-    P1 = np.hstack([np.zeros((len(sv), 1)), k[1:] * sv[:, None] ** (k[1:] - 1)])
-    P2 = np.hstack([np.zeros((len(sv), 2)), k[2:] * (k[2:] - 1) * sv[:, None] ** (k[2:] - 2)])
-    Ci = C[:, :, idx]  # (6, n, m)
-    q = np.einsum("mk,knm->mn", P, Ci)
-    return q, np.einsum("mk,knm->mn", P1, Ci) / h, np.einsum("mk,knm->mn", P2, Ci) / h**2
-
-
-def dense_torque(tau_cols: np.ndarray, hs: bool, S: int) -> np.ndarray:
-    """The collocated torques (K, n) interpolated as the scheme assumes, S samples per interval."""
-    fr = (np.arange(S) / S)[None, :, None]
-    if hs:
-        t0, tc, t1 = tau_cols[0:-2:2, None], tau_cols[1:-1:2, None], tau_cols[2::2, None]
-        v = 2 * (fr - 0.5) * (fr - 1) * t0 - 4 * fr * (fr - 1) * tc + 2 * fr * (fr - 0.5) * t1
-    else:
-        v = tau_cols[:-1, None] + fr * (tau_cols[1:, None] - tau_cols[:-1, None])
-    return np.vstack([v.reshape(-1, tau_cols.shape[1]), tau_cols[-1:]])
 
 
 def _excess(x: np.ndarray, lim: np.ndarray | None) -> np.ndarray | None:
@@ -315,5 +256,5 @@ def tightened(opt: CollocationOptions, backoff: Backoff,
     return (dataclasses.replace(opt, **changes) if changes else opt), new
 
 
-__all__ = ["FINISH_KEYS", "SLACK_TOL_M", "dense_quintic", "dense_torque", "densify", "extremum_samples",
-           "finish_dynamic", "finish_static", "first_invalid", "package", "tightened"]
+__all__ = ["FINISH_KEYS", "SLACK_TOL_M", "densify", "finish_dynamic", "finish_static", "first_invalid", "package",
+           "tightened"]
