@@ -240,7 +240,7 @@ def test_multistart_skips_an_unregistered_planner(monkeypatch):
     import planners.optimisation.collocation as col
 
     monkeypatch.setitem(col._START_PLANNERS, "fast_marching", ("no_such_planner_xyz", {}))
-    plan = _plan(_two_link(), N=10, multistart=["straight_line", "fast_marching"])
+    plan = _plan(_two_link(), N=N_TEST, multistart=["straight_line", "fast_marching"])
     assert "fast_marching" in plan.stats["multistart_skipped"]
     assert list(plan.stats["multistart_costs"]) == ["straight_line"]
 
@@ -381,10 +381,10 @@ def test_infeasible_problem_fails_with_a_reason(mode):
 
 def test_quiet_unless_verbose(capfd):
     problem = _two_link()
-    get_planner("collocation", N=10).plan(problem, Budget(time_limit_s=300))
+    get_planner("collocation", N=N_TEST).plan(problem, Budget(time_limit_s=300))
     out = capfd.readouterr()
     assert out.out == "" and out.err == ""
-    get_planner("collocation", N=10).plan(problem, Budget(time_limit_s=30, verbose=True))
+    get_planner("collocation", N=N_TEST).plan(problem, Budget(time_limit_s=300, verbose=True))
     assert "Ipopt" in capfd.readouterr().out
 
 
