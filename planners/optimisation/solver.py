@@ -41,8 +41,9 @@ IPOPT_STATUS = {
     "Maximum_CpuTime_Exceeded": PlanStatus.TIMEOUT,
 }
 EVAL_KEYS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l")
-#: solvers kept per process (least recently used dropped first)
-CACHE_SIZE = 16
+#: solvers kept per process (least recently used dropped first). One costs memory: measured on
+#: thesis-lift, dynamic mode with expand, ~47 MB at N = 50 and ~88 MB at N = 100 (process RSS growth)
+CACHE_SIZE = 8
 
 
 @dataclass
