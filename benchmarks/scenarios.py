@@ -284,3 +284,33 @@ class _Checker:
         for i, x in enumerate(v):
             out.append(self.number(f"{field}[{i}]", x, spec))
         return out
+
+
+def scenario_to_toml(raw: dict[str, Any], comment: str = "") -> str:
+    """A scenario table (as :func:`read_scenario` returns it) as TOML text that reads back equal.
+
+    Top-level strings first, then the sections of :data:`SCHEMA` in order, then
+    ``[[obstacles]]``; values are strings, numbers, booleans or lists of numbers.
+    """
+    def value(v: Any) -> str:
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int):
+            return str(v)
+        if isinstance(v, float):
+            return repr(v) if np.isfinite(v) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise TypeError(f"cannot write {v!r} as a scenario value")
+
+    lines = [f"# {line}" for line in comment.splitlines()]
+    for key, v in raw.items():
+        if key not in SCHEMA and key != "obstacles":
+            lines.append(f"{key} = {value(v)}")
+    for sec in (s for s in SCHEMA if s and s in raw):
+        lines += ["", f"[{sec}]"] + [f"{k} = {value(v)}" for k, v in raw[sec].items()]
+    for ob in raw.get("obstacles", []):
+        lines += ["", "[[obstacles]]"] + [f"{k} = {value(v)}" for k, v in ob.items()]
+    return "\n".join(lines) + "\n"

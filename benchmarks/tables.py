@@ -50,6 +50,7 @@ RUN_FIELDS: dict[str, Column] = {
     "run_index": Column("Int64", "", "position of the run in the expanded suite (the table's order)"),
     "suite": Column("str", "", "suite name"),
     "scenario": Column("str", "", "scenario name"),
+    "family": Column("str", "", "the family the scenario was generated from (empty for a scenario file)"),
     "sweep": Column("str", "", "JSON object of the sweep values applied to this run ({} without a sweep)"),
     "label": Column("str", "", "planner entry label from the suite (e.g. dijkstra@5deg)"),
     "planner": Column("str", "", "registered planner name"),
@@ -155,6 +156,83 @@ def _summary_columns() -> dict[str, Column]:
 
 
 SUMMARY_COLUMNS: dict[str, Column] = _summary_columns()
+
+# parameters.csv of `liftbench generate` (and family_parameters.csv of a family run): one row per
+# generated scenario (benchmarks.families)
+FAMILY_PARAMS_COLUMNS: dict[str, Column] = {
+    "name": Column("str", "", "scenario name, <family>/<index> (its file: <family>-<index>.toml)"),
+    "family": Column("str", "", "family name"),
+    "seed": Column("Int64", "", "the generation's seed"),
+    "index": Column("Int64", "", "the scenario's index i (its generator is seeded with SeedSequence([seed, i]))"),
+    "attempts": Column("Int64", "", "draws used for this scenario (1 = the first draw was kept)"),
+    "rejections": Column("str", "", "JSON object: reason -> rejected draws before the kept one"),
+    "n_links": Column("Int64", "", "number of links"),
+    "lengths_m": Column("str", "m", "JSON list of link lengths"),
+    "masses_kg": Column("str", "kg", "JSON list of link masses"),
+    "payload_kg": Column("float64", "kg", "payload at the tip"),
+    "gravity_mps2": Column("float64", "m/s^2", "gravity"),
+    "link_radius_m": Column("float64", "m", "half-thickness of the links"),
+    "torque_fraction": Column("str", "", "JSON list: torque limit / worst static torque, per joint"),
+    "torque_max_Nm": Column("str", "N·m", "JSON list of joint torque limits"),
+    "velocity_max_radps": Column("str", "rad/s", "JSON list of joint speed limits (null: none)"),
+    "acceleration_max_radps2": Column("str", "rad/s^2", "JSON list of joint acceleration limits (null: none)"),
+    "duration_s": Column("float64", "s", "duration T"),
+    "start_deg": Column("str", "deg", "JSON list: start configuration"),
+    "goal_deg": Column("str", "deg", "JSON list: goal configuration"),
+    "start_tip_m": Column("str", "m", "JSON [x, y]: the tip at the start"),
+    "goal_tip_m": Column("str", "m", "JSON [x, y]: the tip at the goal"),
+    "n_obstacles": Column("Int64", "", "number of obstacles"),
+    "obstacles": Column("str", "m", "JSON list of the obstacles as in the scenario file"),
+    "straight_motion_valid": Column("boolean", "", "is the straight joint motion start -> goal valid?"),
+    "check_static_cost": Column("float64", "(N·m)^2·rad", "static cost of the feasibility check's coarse "
+                                                           "dijkstra path (an upper bound of the optimum)"),
+}
+
+# family_summary.csv: one row per family x planner entry (benchmarks.report.families)
+FAMILY_SUMMARY_COLUMNS: dict[str, Column] = {
+    "family": Column("str", "", "family (or '(scenarios)' for the suite's scenario files)"),
+    "label": Column("str", "", "planner entry label"),
+    "planner": Column("str", "", "planner name"),
+    "problems": Column("Int64", "", "problems of the family this entry ran on"),
+    "runs": Column("Int64", "", "runs (problems x seeds)"),
+    "successes": Column("Int64", "", "runs with status exact and a valid path"),
+    "success_rate": Column("float64", "", "successes / runs"),
+    "success_rate_ci_lo": Column("float64", "", "Wilson 95 % interval, low end"),
+    "success_rate_ci_hi": Column("float64", "", "Wilson 95 % interval, high end"),
+    "solved_problems": Column("Int64", "", "problems where the entry's median cost over its seeds is finite"),
+    "optimal_fraction": Column("float64", "", "fraction of the problems with a known best cost on which the "
+                                              "entry's cost is the best known (relative tolerance 1e-6)"),
+    "gap_to_best_median": Column("float64", "", "median over solved problems of cost / best known cost - 1"),
+    "gap_to_best_q1": Column("float64", "", "25th percentile of the same"),
+    "gap_to_best_q3": Column("float64", "", "75th percentile of the same"),
+    "gap_to_continuous_optimum_median": Column("float64", "", "median over solved problems of cost / "
+                                                              "continuous_optimum_static_cost - 1 (when known)"),
+    "gap_to_continuous_optimum_q1": Column("float64", "", "25th percentile of the same"),
+    "gap_to_continuous_optimum_q3": Column("float64", "", "75th percentile of the same"),
+    "time_sgm_s": Column("float64", "s", "shifted geometric mean of time_s over problems (failures = the time "
+                                         "limit), shift time_shift_s"),
+    "time_sgm_ratio": Column("float64", "", "geometric mean over problems of (time + shift) / (best time on the "
+                                            "problem + shift); 1 = fastest everywhere"),
+    "cost_sgm_ratio": Column("float64", "", "geometric mean over problems with a known best cost of cost / best "
+                                            "known cost, a failure counting as cost_failure_penalty"),
+    "time_shift_s": Column("float64", "s", "the shift of the time means"),
+    "cost_failure_penalty": Column("float64", "", "the cost ratio a failure counts as"),
+}
+
+# family_wins.csv: the win matrix, one row per family x ordered pair of planner entries
+FAMILY_WINS_COLUMNS: dict[str, Column] = {
+    "family": Column("str", "", "family"),
+    "label": Column("str", "", "planner entry A"),
+    "opponent": Column("str", "", "planner entry B"),
+    "problems": Column("Int64", "", "problems both ran on"),
+    "wins": Column("Int64", "", "problems where A is strictly better than B on cost (a success beats a failure)"),
+    "ties": Column("Int64", "", "problems where both succeed with costs within a relative 1e-6"),
+    "losses": Column("Int64", "", "problems where B is strictly better than A"),
+    "both_failed": Column("Int64", "", "problems where neither succeeds (counted apart, not as ties)"),
+    "win_rate": Column("float64", "", "wins / problems"),
+    "tie_rate": Column("float64", "", "ties / problems"),
+    "loss_rate": Column("float64", "", "losses / problems"),
+}
 
 TABLES: dict[str, dict[str, Column]] = {
     "runs.csv": RUNS_COLUMNS,
