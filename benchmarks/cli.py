@@ -23,6 +23,7 @@ COMMANDS = {
     "thesis": "benchmarks.report.thesis:cmd_thesis",
     "perf": "benchmarks.perf.command:cmd_perf",
     "arena": "benchmarks.report.arena:cmd_arena",
+    "generate": "benchmarks.families:cmd_generate",
 }
 
 
@@ -74,10 +75,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("perf", help="speed against reference implementations, as ratios")
     s.add_argument("what", nargs="?", default="all",
-                   choices=["grid", "dynamics", "collocation", "rrt", "toppra", "suite", "all"])
+                   choices=["grid", "dynamics", "collocation", "rrt", "toppra", "suite", "families", "all"])
     s.add_argument("--json", action="store_true", help="print the figures as JSON")
     s.add_argument("--quick", action="store_true", help="small sizes only (for tests)")
     s.add_argument("--out", default="results/perf.csv", metavar="FILE", help="CSV output")
+
+    s = sub.add_parser("generate", help="scenario files drawn from a problem family")
+    s.add_argument("family", help="shipped family name (benchmarks/families/) or path to a family TOML file")
+    s.add_argument("--count", type=int, required=True, help="number of scenarios")
+    s.add_argument("--seed", type=int, default=0, help="seed of the draws (default 0)")
+    s.add_argument("--out", required=True, metavar="DIR", help="directory for the TOML files and parameters.csv")
+    s.add_argument("--jobs", type=int, default=1, help="worker processes (the files do not depend on it)")
 
     s = sub.add_parser("arena", help="open a run directory in Planner Arena")
     s.add_argument("dir", help="run directory")

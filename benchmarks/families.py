@@ -175,7 +175,8 @@ FAMILY_SCHEMA: dict[str, dict[str, FField]] = {
          "max_attempts": FField("count", default=DEFAULT_MAX_ATTEMPTS),
          "check_resolution_deg": FField("number", positive=True, default=DEFAULT_CHECK_RESOLUTION_DEG)},
     "arm": {"links": FField("int", True, positive=True), "lengths_m": FField("joint", True, positive=True),
-            "masses_kg": FField("joint", True, positive=True), "payload_kg": FField("dist", nonneg=True, default=Dist(0.0, 0.0)),
+            "masses_kg": FField("joint", True, positive=True),
+            "payload_kg": FField("dist", nonneg=True, default=Dist(0.0, 0.0)),
             "gravity_mps2": FField("dist", nonneg=True, default=Dist(9.81, 9.81)),
             "link_radius_m": FField("dist", nonneg=True, default=Dist(0.0, 0.0))},
     "limits": {"joint_min_deg": FField("joint", True), "joint_max_deg": FField("joint", True),
@@ -641,7 +642,7 @@ def _draw(fam: Family, rng: np.random.Generator) -> tuple[dict[str, Any], dict[s
     return table, params
 
 
-def lattice_path(problem: Any, resolution_deg: float, max_rounds: int = 2000) -> np.ndarray | None | bool:
+def lattice_path(problem: Any, resolution_deg: float, max_rounds: int = 2000) -> np.ndarray | bool | None:
     """A valid path (k, n) rad from start to goal through the joint lattice at ``resolution_deg``, or None.
 
     The lattice is the one of the grid planners (nodes q_min + k delta, the 3^n - 1 neighbour
@@ -852,10 +853,11 @@ def params_row(params: dict[str, Any]) -> dict[str, Any]:
 
 
 def generation_record(gen: Generation) -> dict[str, Any]:
-    """What a run's meta.json keeps of a generation: the family, seed, draws and every scenario's parameters."""
+    """What a run's meta.json keeps of a generation: the family, seed, draws, every scenario's parameters and
+    its TOML table (so that reports need not draw them again)."""
     return {"family": gen.family.name, "label": gen.label, "source": str(Path(gen.family.source).resolve()),
             "count": len(gen.scenarios), "seed": gen.seed, "attempts": gen.attempts, "rejections": gen.rejections,
-            "scenarios": [s.params for s in gen.scenarios]}
+            "scenarios": [s.params for s in gen.scenarios], "tables": {s.name: s.table for s in gen.scenarios}}
 
 
 def tables_of(gens: Iterable[Generation]) -> dict[str, dict[str, Any]]:

@@ -179,6 +179,7 @@ def base_row(task: dict[str, Any]) -> dict[str, Any]:
     """The run-identifying fields of a row (the rest empty)."""
     row: dict[str, Any] = dict.fromkeys(RUNS_COLUMNS)
     row.update(run_id=task["run_id"], run_index=task["index"], suite=task["suite"], scenario=task["scenario"],
+               family=task.get("family", ""),
                sweep=canonical_json(task["sweep"]), label=task["label"], planner=task["planner"],
                options=canonical_json(task["options"]), seed=task["seed"], time_limit_s=task["time_limit_s"],
                message="", stats="{}", finished_at=None)
@@ -798,7 +799,11 @@ def finalize(run_dir: Path, runs: list[RunSpec]) -> None:
     else:
         write_table(prog_path, PROGRESS_COLUMNS, [])
     write_table(run_dir / "summary.csv", SUMMARY_COLUMNS, summary_table(df))
-    write_summary_md(run_dir, load_run(run_dir))
+    run = load_run(run_dir)
+    write_summary_md(run_dir, run)
+    from benchmarks.report.families import write_family_report
+
+    write_family_report(run)  # statistics across problems, when the suite has families
 
 
 # ====================================================================== progress display
@@ -1019,6 +1024,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from benchmarks.report.summary import format_summary, load_run
 
     print()
-    print(format_summary(load_run(run_dir)))
-    print(f"\nwrote {run_dir}/runs.csv, summary.csv, summary.md, progress.csv, paths/, meta.json")
+    run = load_run(run_dir)
+    print(format_summary(run))
+    from benchmarks.report.families import family_tables, format_family_summary, has_families
+
+    fam = has_families(run.runs)
+    if fam:
+        print(format_family_summary(family_tables(run.runs)[0]))
+    print(f"\nwrote {run_dir}/runs.csv, summary.csv, summary.md, progress.csv, paths/, meta.json"
+          + (", family_summary.csv, family_summary.md, family_wins.csv" if fam else ""))
     return 0

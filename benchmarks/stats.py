@@ -6,6 +6,19 @@
   the distribution (planner run times are skewed, costs often bimodal).
 - :func:`wilson_interval`: the Wilson score interval of a success rate, which stays
   inside [0, 1] and behaves at 0 and n successes (the normal interval does not).
+
+Across problems (a matrix ``values[p, s]``: problem p, solver s; ``inf`` = s failed on p,
+``NaN`` = s did not run on p):
+
+- :func:`shifted_geometric_mean`: exp(mean log(x + shift)) - shift, the mean of
+  qpbenchmark and of the MIP benchmarks, robust to a few huge values and, through the
+  shift, to tiny ones;
+- :func:`ratios_to_best`: (x + shift) / (min over solvers + shift) per problem;
+- :func:`performance_profile`: Dolan & Moré (2002), rho_s(tau) = the fraction of problems
+  on which solver s is within a factor tau of the best;
+- :func:`win_matrix`: on how many problems solver A is strictly better than B, with ties
+  and problems that both fail counted apart;
+- :func:`median_iqr`: median and quartiles of the finite entries.
 """
 
 from __future__ import annotations
@@ -86,3 +99,105 @@ def wilson_interval(successes: int, n: int, confidence: float = 0.95) -> tuple[f
     centre = (p + z * z / (2 * n)) / denom
     half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
     return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def shifted_geometric_mean(values, shift: float = 0.0) -> float:
+    """exp(mean(log(x + shift))) - shift over the finite entries of ``values`` (NaN if none).
+
+    Raises ValueError when an entry is <= -shift (the logarithm is not defined).
+    """
+    x = np.asarray(values, dtype=float).ravel()
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan")
+    if np.any(x + shift <= 0):
+        raise ValueError(f"shifted geometric mean needs x + shift > 0, got min x {x.min():g}, shift {shift:g}")
+    return float(np.exp(np.mean(np.log(x + shift))) - shift)
+
+
+def ratios_to_best(values, shift: float = 0.0) -> np.ndarray:
+    """(x[p, s] + shift) / (min_s x[p, s] + shift), shape (P, S).
+
+    The minimum is over the finite entries of each row; ``inf`` entries (failures) stay
+    ``inf``, ``NaN`` (not run) stays ``NaN``; a row without a finite entry is all ``inf``
+    where it had ``inf``.
+    """
+    x = np.asarray(values, dtype=float)
+    fin = np.where(np.isfinite(x), x, np.inf)
+    best = fin.min(axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = (x + shift) / (best + shift)
+    r[np.isinf(x)] = np.inf
+    r[np.isnan(x)] = np.nan
+    return r
+
+
+def performance_profile(ratios, taus=None) -> tuple[np.ndarray, np.ndarray]:
+    """Dolan-Moré performance profiles of a (P, S) matrix of ratios to the best (>= 1; inf/NaN = failed).
+
+    Returns:
+        (taus (T,), rho (S, T)) with rho[s, t] = |{p : ratios[p, s] <= taus[t]}| / P. Default
+        taus: 1 and every finite ratio, sorted and unique (the profile's steps).
+    """
+    r = np.asarray(ratios, dtype=float)
+    P = r.shape[0]
+    r = np.where(np.isnan(r), np.inf, r)
+    if taus is None:
+        fin = r[np.isfinite(r)]
+        taus = np.unique(np.concatenate([[1.0], fin]))
+    taus = np.asarray(taus, dtype=float)
+    if P == 0:
+        return taus, np.zeros((r.shape[1], taus.size))
+    rho = (r.T[:, :, None] <= taus[None, None, :]).sum(axis=1) / P
+    return taus, rho
+
+
+@dataclass(frozen=True)
+class WinMatrix:
+    """Pairwise comparison of S solvers over problems; entry [a, b] is about a against b.
+
+    Attributes:
+        wins: problems where a is strictly better than b (both succeed and a's value is
+            lower beyond the tolerance, or a succeeds and b fails).
+        ties: both succeed within the tolerance.
+        losses: wins of b over a (= wins.T).
+        both_failed: neither succeeds.
+        problems: problems where both ran.
+    """
+
+    wins: np.ndarray
+    ties: np.ndarray
+    losses: np.ndarray
+    both_failed: np.ndarray
+    problems: np.ndarray
+
+
+def win_matrix(values, rtol: float = 1e-6) -> WinMatrix:
+    """The win matrix of a (P, S) matrix of values to minimise (inf = failed, NaN = not run).
+
+    Two finite values tie when |a - b| <= rtol * max(|a|, |b|); a success beats a failure.
+    """
+    x = np.asarray(values, dtype=float)
+    ran = ~np.isnan(x)
+    ok = np.isfinite(x)
+    a, b = x[:, :, None], x[:, None, :]
+    both = ran[:, :, None] & ran[:, None, :]
+    both_ok = ok[:, :, None] & ok[:, None, :]
+    with np.errstate(invalid="ignore"):
+        tie = both_ok & (np.abs(a - b) <= rtol * np.maximum(np.abs(a), np.abs(b)))
+        better = both_ok & ~tie & (a < b)
+    better |= both & ok[:, :, None] & ~ok[:, None, :]
+    failed = both & ~ok[:, :, None] & ~ok[:, None, :]
+    wins = better.sum(axis=0)
+    return WinMatrix(wins=wins, ties=tie.sum(axis=0), losses=wins.T.copy(), both_failed=failed.sum(axis=0),
+                     problems=both.sum(axis=0))
+
+
+def median_iqr(values) -> tuple[float, float, float]:
+    """(median, 25th, 75th percentile) of the finite entries (linear interpolation); NaNs if none."""
+    x = np.asarray(values, dtype=float).ravel()
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan"), float("nan"), float("nan")
+    q1, med, q3 = np.percentile(x, [25, 50, 75])
+    return float(med), float(q1), float(q3)

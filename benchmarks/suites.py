@@ -9,7 +9,13 @@ Format::
     description = "one line"      # optional, shown by `liftbench list`
     scenarios = ["two-link", "shelf", "my/scenario.toml"]
                                   # shipped names or TOML paths (relative to this file);
-                                  # default: every shipped scenario
+                                  # default: every shipped scenario (none when `families` is given)
+    families = [{ family = "shelf-3r", count = 50, seed = 0 }]
+                                  # optional: scenarios generated from families (benchmarks.families),
+                                  # beside or instead of `scenarios`: family = shipped name or TOML path,
+                                  # count >= 1, seed >= 0 (default 0), label (default the family name);
+                                  # the scenarios are named <label>/<index>, e.g. "shelf-3r/0007", their
+                                  # parameters go to meta.json, and --resume regenerates the same ones
     seeds = 3                     # N -> seeds 0..N-1, or an explicit list [0, 7, 42]; default 1
     time_limit_s = 20             # planner time budget per run, s (default 30)
     grace_s = 10                  # a run still going at time_limit_s + grace_s is killed -> timeout (default 10)
@@ -58,6 +64,7 @@ import dataclasses
 import hashlib
 import importlib
 import itertools
+import json
 import os
 import re
 import tomllib
@@ -87,9 +94,10 @@ DEFAULTS: dict[str, Any] = {
     "memory_limit_MB": 4000.0,
     "eval_timeout_s": 120.0,
 }
-TOP_KEYS = ("name", "description", "scenarios", "seeds", "time_limit_s", "grace_s", "memory_limit_MB",
+TOP_KEYS = ("name", "description", "scenarios", "families", "seeds", "time_limit_s", "grace_s", "memory_limit_MB",
             "eval_timeout_s", "plugins", "planners", "sweep")
 ENTRY_KEYS = ("label", "planner", "options", "time_limit_s", "seeds", "scenarios", "optional")
+FAMILY_KEYS = ("family", "count", "seed", "label")
 
 
 def suite_error(source: str, field: str, reason: str) -> SuiteError:
@@ -181,6 +189,7 @@ class RunSpec:
     memory_limit_MB: float
     eval_timeout_s: float
     plugins: tuple[str, ...] = ()
+    family: str = ""
 
     def task(self) -> dict[str, Any]:
         """The picklable dict sent to a worker."""
@@ -188,8 +197,11 @@ class RunSpec:
 
     def brief(self) -> dict[str, Any]:
         """The identifying fields (for meta.json)."""
-        return {"index": self.index, "run_id": self.run_id, "scenario": self.scenario, "label": self.label,
-                "seed": self.seed, "sweep": self.sweep}
+        out = {"index": self.index, "run_id": self.run_id, "scenario": self.scenario, "label": self.label,
+               "seed": self.seed, "sweep": self.sweep}
+        if self.family:
+            out["family"] = self.family
+        return out
 
 
 @dataclass(frozen=True)
@@ -210,6 +222,15 @@ class Suite:
     sweep: dict[str, list[Any]] = field(default_factory=dict)
     plugins: tuple[str, ...] = ()
     skipped: tuple[str, ...] = ()
+    families: tuple[dict[str, Any], ...] = ()  # generation records (benchmarks.families.generation_record)
+    scenario_tables: dict[str, dict[str, Any]] = field(default_factory=dict)  # generated scenario -> table
+    scenario_family: dict[str, str] = field(default_factory=dict)  # generated scenario -> family name
+
+    def scenario_table(self, name: str) -> tuple[dict[str, Any], str]:
+        """(TOML table, source) of one of the suite's scenarios, generated or from its file."""
+        if name in self.scenario_tables:
+            return self.scenario_tables[name], generated_source(self, name)
+        return read_scenario(self.scenario_files[name])
 
     def to_dict(self) -> dict[str, Any]:
         """The suite as plain data (written to meta.json; its hash identifies the suite)."""
@@ -219,7 +240,7 @@ class Suite:
             "seeds": list(self.seeds), "time_limit_s": self.time_limit_s, "grace_s": self.grace_s,
             "memory_limit_MB": self.memory_limit_MB, "eval_timeout_s": self.eval_timeout_s,
             "planners": [e.to_dict() for e in self.planners], "sweep": {k: list(v) for k, v in self.sweep.items()},
-            "plugins": list(self.plugins),
+            "plugins": list(self.plugins), "families": [dict(f) for f in self.families],
         }
 
     def identity(self) -> str:
@@ -227,8 +248,12 @@ class Suite:
         d = self.to_dict()
         for k in ("description", "source", "scenario_files"):
             d.pop(k)
+        # generated scenarios count by their tables (below), not by the figures of their generation
+        d["families"] = [{k: f[k] for k in ("family", "label", "count", "seed")} for f in self.families]
+        if not d["families"]:
+            d.pop("families")
         # the scenarios' content, not where their files are: an edited scenario is another suite
-        d["scenario_tables"] = {s: read_scenario(self.scenario_files[s])[0] for s in self.scenarios}
+        d["scenario_tables"] = {s: self.scenario_table(s)[0] for s in self.scenarios}
         return hashlib.sha256(canonical_json(d).encode()).hexdigest()[:16]
 
     def expand(self) -> list[RunSpec]:
@@ -341,10 +366,11 @@ def suite_from_dict(raw: dict[str, Any], source: str = "", default_name: str = "
     eval_to = _number(raw.get("eval_timeout_s", DEFAULTS["eval_timeout_s"]), source, "eval_timeout_s")
 
     # scenarios: names -> (source path, raw table)
-    scen_items = _str_list(raw.get("scenarios", list_scenarios()), source, "scenarios")
-    if not scen_items:
-        raise suite_error(source, "scenarios", "needs at least one scenario")
     base = Path(source).parent if source else Path.cwd()
+    gens = _families(raw.get("families", []), source, base)
+    scen_items = _str_list(raw.get("scenarios", [] if gens else list_scenarios()), source, "scenarios")
+    if not scen_items and not gens:
+        raise suite_error(source, "scenarios", "needs at least one scenario (or a family)")
     scen_names: list[str] = []
     scen_files: dict[str, str] = {}
     for i, item in enumerate(scen_items):
@@ -360,6 +386,7 @@ def suite_from_dict(raw: dict[str, Any], source: str = "", default_name: str = "
             raise suite_error(source, f"scenarios[{i}]", f"scenario {problem.name!r} appears twice")
         scen_names.append(problem.name)
         scen_files[problem.name] = str(Path(path).resolve())
+    scen_tables, scen_family, records = _generated(gens, scen_names, source)
 
     entries_raw = raw.get("planners")
     if entries_raw is None:
@@ -369,7 +396,7 @@ def suite_from_dict(raw: dict[str, Any], source: str = "", default_name: str = "
     entries: list[PlannerEntry] = []
     skipped: list[str] = []
     for i, e in enumerate(entries_raw):
-        entry = _entry(e, i, source, seeds, time_limit, scen_names)
+        entry = _entry(e, i, source, seeds, time_limit, scen_names, records)
         if entry is None:
             skipped.append(str(e.get("label", e.get("planner"))))
             continue
@@ -394,13 +421,83 @@ def suite_from_dict(raw: dict[str, Any], source: str = "", default_name: str = "
     suite = Suite(name=name, description=desc, source=source, scenarios=tuple(scen_names),
                   scenario_files=scen_files, seeds=seeds, time_limit_s=time_limit, grace_s=grace,
                   memory_limit_MB=mem, eval_timeout_s=eval_to, planners=tuple(entries), sweep=sweep,
-                  plugins=plugins, skipped=tuple(skipped))
+                  plugins=plugins, skipped=tuple(skipped), families=tuple(records), scenario_tables=scen_tables,
+                  scenario_family=scen_family)
     validate_suite(suite)
     return suite
 
 
+def generated_source(suite: Suite, name: str) -> str:
+    """The source string of a generated scenario: ``<family file>#<index>``."""
+    for rec in suite.families:
+        for p in rec["scenarios"]:
+            if p["name"] == name:
+                return f"{rec['source']}#{p['index']}"
+    return name
+
+
+def _families(items: Any, source: str, base: Path) -> list[Any]:
+    """The suite's ``families`` entries, generated (a list of benchmarks.families.Generation)."""
+    from benchmarks.families import FamilyError, generate_family, load_family
+
+    if not isinstance(items, list) or not all(isinstance(e, dict) for e in items):
+        raise suite_error(source, "families", "must be an array of tables, e.g. "
+                                              '[{ family = "shelf-3r", count = 50, seed = 0 }]')
+    gens = []
+    for i, e in enumerate(items):
+        where = f"families[{i}]"
+        for key in e:
+            if key not in FAMILY_KEYS:
+                raise suite_error(source, f"{where}.{key}", f"unknown key; valid keys: {', '.join(FAMILY_KEYS)}")
+        for key in ("family", "count"):
+            if key not in e:
+                raise suite_error(source, f"{where}.{key}", "missing (required)")
+        ref = e["family"]
+        if not isinstance(ref, str) or not ref:
+            raise suite_error(source, f"{where}.family", f"must be a family name or a TOML path, got {ref!r}")
+        count, seed = e["count"], e.get("seed", 0)
+        if not _is_int(count) or count < 1:
+            raise suite_error(source, f"{where}.count", f"must be a positive integer, got {count!r}")
+        if not _is_int(seed) or seed < 0:
+            raise suite_error(source, f"{where}.seed", f"must be a non-negative integer, got {seed!r}")
+        label = e.get("label")
+        if label is not None and (not isinstance(label, str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*",
+                                                                                    label)):
+            raise suite_error(source, f"{where}.label", f"must be letters, digits, '.', '_' or '-', got {label!r}")
+        if ref.endswith(".toml") and not Path(ref).is_absolute():
+            ref = str(base / ref)
+        try:
+            gens.append(generate_family(load_family(ref), count, seed, label=label))
+        except FamilyError as exc:
+            raise suite_error(source, where, str(exc)) from None
+    return gens
+
+
+def _generated(gens: list[Any], scen_names: list[str], source: str
+               ) -> tuple[dict[str, dict[str, Any]], dict[str, str], list[dict[str, Any]]]:
+    """Append the generated scenarios to ``scen_names``; (name -> table, name -> family, meta records)."""
+    from benchmarks.families import generation_record
+
+    tables: dict[str, dict[str, Any]] = {}
+    family: dict[str, str] = {}
+    for i, g in enumerate(gens):
+        for sc in g.scenarios:
+            if sc.name in scen_names:
+                raise suite_error(source, f"families[{i}]", f"scenario {sc.name!r} appears twice; give the entry "
+                                                            "its own label")
+            scen_names.append(sc.name)
+            tables[sc.name] = sc.table
+            family[sc.name] = g.family.name
+    return tables, family, [to_jsonable_record(generation_record(g)) for g in gens]
+
+
+def to_jsonable_record(rec: dict[str, Any]) -> dict[str, Any]:
+    """A generation record as plain JSON values (as meta.json will hold it)."""
+    return json.loads(canonical_json(rec))
+
+
 def _entry(e: dict[str, Any], i: int, source: str, seeds: tuple[int, ...], time_limit: float,
-           scen_names: list[str]) -> PlannerEntry | None:
+           scen_names: list[str], records: list[dict[str, Any]] = ()) -> PlannerEntry | None:
     where = f"planners[{i}]"
     for key in e:
         if key not in ENTRY_KEYS:
@@ -430,6 +527,8 @@ def _entry(e: dict[str, Any], i: int, source: str, seeds: tuple[int, ...], time_
     scen = scen_names
     if "scenarios" in e:
         scen = _str_list(e["scenarios"], source, f"{where}.scenarios")
+        by_label = {r["label"]: [p["name"] for p in r["scenarios"]] for r in records}
+        scen = [x for s in scen for x in by_label.get(s, [s])]  # a family label: all of its scenarios
         for s in scen:
             if s not in scen_names:
                 raise suite_error(source, f"{where}.scenarios", f"{s!r} is not one of the suite's scenarios "
@@ -487,7 +586,7 @@ def expand_suite(suite: Suite) -> list[RunSpec]:
     scen_fields, option_fields = classify_sweep(suite)
     scen_points = _product(suite, scen_fields)
     runs: list[RunSpec] = []
-    raw_tables = {s: read_scenario(suite.scenario_files[s])[0] for s in suite.scenarios}
+    raw_tables = {s: suite.scenario_table(s) for s in suite.scenarios}
     for scen in suite.scenarios:
         for spoint in scen_points:
             for e in suite.planners:
@@ -498,12 +597,12 @@ def expand_suite(suite: Suite) -> list[RunSpec]:
                     for seed in e.seeds:
                         runs.append(RunSpec(
                             index=len(runs), run_id=make_run_id(scen, e.label, seed, sweep), suite=suite.name,
-                            scenario=scen, scenario_source=suite.scenario_files[scen],
-                            scenario_raw=raw_tables[scen], label=e.label, planner=e.planner,
+                            scenario=scen, scenario_source=raw_tables[scen][1],
+                            scenario_raw=raw_tables[scen][0], label=e.label, planner=e.planner,
                             options={**e.options, **opoint}, seed=seed, sweep=sweep,
                             scenario_overrides=dict(spoint), time_limit_s=e.time_limit_s, grace_s=suite.grace_s,
                             memory_limit_MB=suite.memory_limit_MB, eval_timeout_s=suite.eval_timeout_s,
-                            plugins=suite.plugins,
+                            plugins=suite.plugins, family=suite.scenario_family.get(scen, ""),
                         ))
     ids = [r.run_id for r in runs]
     if len(set(ids)) != len(ids):  # cannot happen unless the hash collides
@@ -516,7 +615,7 @@ def validate_suite(suite: Suite) -> None:
     src = suite.source
     scen_fields, option_fields = classify_sweep(suite)
     for scen in suite.scenarios:
-        table, path = read_scenario(suite.scenario_files[scen])
+        table, path = suite.scenario_table(scen)
         for spoint in _product(suite, scen_fields):
             try:
                 problem_from_dict(apply_overrides(table, spoint, path), path, default_name=scen)
@@ -544,9 +643,18 @@ def with_overrides(suite: Suite, scenarios: list[str] | None = None, planners: l
     """
     entries = list(suite.planners)
     scen_names, scen_files = list(suite.scenarios), dict(suite.scenario_files)
+    scen_tables = dict(suite.scenario_tables)
     if scenarios is not None:
-        scen_names, scen_files = [], {}
+        scen_names, scen_files, scen_tables = [], {}, {}
+        by_label = {r["label"]: [p["name"] for p in r["scenarios"]] for r in suite.families}
         for i, item in enumerate(scenarios):
+            generated = [x for x in by_label.get(item, [item]) if x in suite.scenario_tables]
+            if generated:  # a generated scenario of the suite, or a family label (all of its scenarios)
+                for x in generated:
+                    if x not in scen_tables:
+                        scen_names.append(x)
+                        scen_tables[x] = suite.scenario_tables[x]
+                continue
             try:
                 table, path = read_scenario(item)
                 problem = problem_from_dict(table, path, default_name=Path(path).stem)
@@ -586,7 +694,7 @@ def with_overrides(suite: Suite, scenarios: list[str] | None = None, planners: l
         entries = [dataclasses.replace(e, time_limit_s=tl) for e in entries]
     sweep = dict(suite.sweep)
     out = dataclasses.replace(suite, scenarios=tuple(scen_names), scenario_files=scen_files, seeds=new_seeds,
-                              time_limit_s=tl, planners=tuple(entries), sweep=sweep)
+                              time_limit_s=tl, planners=tuple(entries), sweep=sweep, scenario_tables=scen_tables)
     try:
         validate_suite(out)
     except SuiteError as exc:
@@ -600,9 +708,39 @@ def suite_from_meta(d: dict[str, Any]) -> Suite:
     entries = tuple(PlannerEntry(label=e["label"], planner=e["planner"], options=dict(e["options"]),
                                  time_limit_s=float(e["time_limit_s"]), seeds=tuple(e["seeds"]),
                                  scenarios=tuple(e["scenarios"])) for e in d["planners"])
+    records = list(d.get("families", ()))
+    tables, family = regenerate(records)
+    names = set(d["scenarios"])
     return Suite(name=d["name"], description=d.get("description", ""), source=d.get("source", ""),
                  scenarios=tuple(d["scenarios"]), scenario_files=dict(d["scenario_files"]), seeds=tuple(d["seeds"]),
                  time_limit_s=float(d["time_limit_s"]), grace_s=float(d["grace_s"]),
                  memory_limit_MB=float(d["memory_limit_MB"]), eval_timeout_s=float(d["eval_timeout_s"]),
                  planners=entries, sweep={k: list(v) for k, v in d.get("sweep", {}).items()},
-                 plugins=tuple(d.get("plugins", ())))
+                 plugins=tuple(d.get("plugins", ())), families=tuple(records),
+                 scenario_tables={k: v for k, v in tables.items() if k in names},
+                 scenario_family={k: v for k, v in family.items() if k in names})
+
+
+def regenerate(records: list[dict[str, Any]]) -> tuple[dict[str, dict[str, Any]], dict[str, str]]:
+    """The generated scenarios of meta.json's family records, drawn again (name -> table, name -> family).
+
+    Raises SuiteError when a family no longer gives the recorded scenarios (e.g. its file was edited).
+    """
+    from benchmarks.families import FamilyError, generate_family, load_family
+
+    tables: dict[str, dict[str, Any]] = {}
+    family: dict[str, str] = {}
+    for rec in records:
+        try:
+            gen = generate_family(load_family(rec["source"]), int(rec["count"]), int(rec["seed"]), label=rec["label"])
+        except FamilyError as exc:
+            raise SuiteError(f"cannot regenerate family {rec['label']!r} of the run: {exc}") from None
+        for sc, old in zip(gen.scenarios, rec["scenarios"], strict=True):
+            new = json.loads(canonical_json(sc.params))
+            diff = sorted(k for k in old if k != "check_static_cost" and old[k] != new.get(k))
+            if diff:
+                raise SuiteError(f"family {rec['label']!r} ({rec['source']}) no longer gives the recorded scenario "
+                                 f"{sc.name!r} (fields {', '.join(diff)} differ): was the family file edited?")
+            tables[sc.name] = sc.table
+            family[sc.name] = gen.family.name
+    return tables, family

@@ -62,6 +62,12 @@ def run_problem(data: RunData, i: Any) -> Problem:
             over[k] = v
         except ScenarioError:
             pass
+    for rec in (data.meta.get("suite") or {}).get("families") or []:  # a generated scenario: its table
+        if row["scenario"] in rec.get("tables", {}):
+            from benchmarks.scenarios import apply_overrides, problem_from_dict
+
+            table = apply_overrides(rec["tables"][row["scenario"]], over)
+            return problem_from_dict(table, rec.get("source", ""), default_name=row["scenario"])
     files = (data.meta.get("suite") or {}).get("scenario_files") or {}
     src = files.get(row["scenario"], row["scenario"])
     try:

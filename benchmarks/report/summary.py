@@ -434,6 +434,13 @@ def cmd_report(args: argparse.Namespace) -> int:
     print(format_summary(run))
     path = write_summary_md(run.dir, run)
     print(f"\nwrote {path}")
+    from benchmarks.report.families import family_tables, format_family_summary, has_families, write_family_report
+
+    if has_families(run.runs):
+        print(format_family_summary(family_tables(run.runs)[0]))
+        for p in write_family_report(run, plots=bool(getattr(args, "plots", False)),
+                                     fmt=getattr(args, "format", "png")):
+            print(f"wrote {p}")
     status = 0
     if getattr(args, "plots", False):
         plot_run = _optional_hook("benchmarks.report.run_plots", "plot_run")
