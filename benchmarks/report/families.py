@@ -187,7 +187,7 @@ def format_family_summary(summary: pd.DataFrame) -> str:
     for fam in dict.fromkeys(summary["family"]):
         headers, body = _rows(summary[summary["family"] == fam])
         lines += ["", f"family {fam}", _text_table(headers, body)]
-    return "\n".join(lines + ["", NOTE])
+    return "\n".join([*lines, "", NOTE])
 
 
 def _win_md(wins: pd.DataFrame, labels: list[str]) -> str:
