@@ -40,6 +40,11 @@ def cmd_list(args: argparse.Namespace) -> int:
         print(f"  {'':<18}   {opts}")
     for name, hint in _UNAVAILABLE.items():
         print(f"  {name:<18} (not available: {hint})")
+    from benchmarks.families import list_families, load_family
+
+    print("\nFamilies (liftbench generate FAMILY --count N --seed S --out DIR):")
+    for name in list_families():
+        print(f"  {name:<14} {load_family(name).description}")
     try:
         from benchmarks.suites import list_suites
     except ImportError:

@@ -73,6 +73,15 @@ def perf_targets(rows: list[dict]) -> list[dict]:
             add("rrt", f"RRT* torque / path-length iterations/s ({config}, {how})", r.get("ratio_vs_length"), ">=",
                 0.5, f"{_fmt(r.get('iterations_per_s'))} it/s, {_fmt(r.get('calls_per_iteration'))} cost calls/it")
 
+    gen = _find(rows, section="families", case="generate clutter-3r") or {}
+    add("families", "generate 1000 clutter-3r scenarios, feasibility checks included, one core (s)",
+        gen.get("time_for_1000_s") if gen.get("count", 0) >= 1000 else None, "<=", 60.0,
+        f"{_fmt(gen.get('per_scenario_ms'))} ms per scenario, reference {_fmt(gen.get('reference_s'))} s",
+        "needs 1000 scenarios (not run with --quick)")
+    st = _find(rows, section="families", case="family statistics") or {}
+    add("families", "statistics across problems for 10 000 runs (s)",
+        st.get("wall_time_s") if st.get("runs", 0) >= 10_000 else None, "<=", 10.0,
+        f"{_fmt(st.get('runs'))} runs", "needs 10 000 runs (not run with --quick)")
     s = _find(rows, section="suite") or {}
     add("suite", f"default suite wall time, --jobs {SUITE_JOBS} (s)",
         s.get("wall_time_s") if s.get("status") == "ok" else None, "<=", 300.0,
