@@ -87,8 +87,9 @@ Format (units in the names; angles in degrees, as in scenario files)::
     length_m = 0.5                                # shelf: a horizontal board through the point,
     thickness_m = 0.04                            #   length x thickness, m; along (dist in [0, 1],
     along = 0.5                                   #   default 0.5): where the point sits on the board
-    clearance_m = 0.05                            # floor: this far below the lowest joint or tip at
-                                                  #   start and goal (at, reach, offset_m unused)
+    clearance_m = 0.05                            # floor: this far (plus the link radius) below the lowest
+                                                  #   joint or tip at start and goal (at, reach,
+                                                  #   offset_m unused)
 
 A bad file raises :class:`FamilyError` (a :class:`benchmarks.scenarios.ScenarioError`)
 naming the file, the field and the reason, like a bad scenario.
