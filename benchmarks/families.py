@@ -649,7 +649,7 @@ def lattice_path(problem: Any, resolution_deg: float, max_rounds: int = 2000) ->
     The lattice is the one of the grid planners (nodes q_min + k delta, the 3^n - 1 neighbour
     steps, :func:`planners.grid.lattice.lattice_shape` and ``direction_steps``); its edges are
     checked lazily: the cheapest path over the valid nodes (edge cost the trapezoid of the
-    static cost rate, scipy's Dijkstra) is checked segment by segment with
+    static cost rate; the grid planners' search kernel) is checked segment by segment with
     ``problem.motion_valid``, the invalid edges (and the other edges at their nodes, checked
     in the same batch) are removed and the search repeated. An edge is
     removed only when its motion is invalid, so None means that start and goal are not
@@ -657,10 +657,8 @@ def lattice_path(problem: Any, resolution_deg: float, max_rounds: int = 2000) ->
     and a returned path is valid (every segment checked). False: undecided after
     ``max_rounds`` searches.
     """
-    from scipy.sparse import csr_matrix
-    from scipy.sparse.csgraph import dijkstra
-
     from planners.grid.lattice import direction_steps, lattice_shape
+    from planners.grid.search_kernel import StrideGraph, search
 
     res = float(np.deg2rad(resolution_deg))
     shape = lattice_shape(problem.q_min, problem.q_max, res)
@@ -672,65 +670,77 @@ def lattice_path(problem: Any, resolution_deg: float, max_rounds: int = 2000) ->
     ends = []
     for qe in (problem.start, problem.goal):
         cand = np.flatnonzero(valid)
-        order = cand[np.argsort(np.linalg.norm(q[cand] - qe, axis=1), kind="stable")][:8]
+        dist = np.linalg.norm(q[cand] - qe, axis=1)
+        near = np.argpartition(dist, min(8, dist.size - 1))[:8] if dist.size > 8 else np.arange(dist.size)
+        order = cand[near[np.lexsort((cand[near], dist[near]))]]  # nearest first, ties to the lower index
         ok = np.asarray(problem.motion_valid(np.broadcast_to(qe, q[order].shape), q[order]), dtype=bool)
         if not ok.any():
             return None
         ends.append(int(order[np.argmax(ok)]))
     steps = direction_steps(problem.n)
-    a_l, b_l = [], []
-    for st in steps[len(steps) // 2:]:  # forward steps; edges are undirected
-        sa = tuple(slice(max(0, -o), m - max(0, o)) for o, m in zip(st, shape, strict=True))
-        sb = tuple(slice(max(0, o), m - max(0, -o)) for o, m in zip(st, shape, strict=True))
-        a, b = idx[sa].ravel(), idx[sb].ravel()
-        keep = valid[a] & valid[b]
-        a_l.append(a[keep])
-        b_l.append(b[keep])
-    a, b = np.concatenate(a_l), np.concatenate(b_l)
-    w = 0.5 * (rate[a] + rate[b]) * np.linalg.norm(q[b] - q[a], axis=1) + 1e-12
-    alive = np.ones(len(a), dtype=bool)
-    checked = np.zeros(len(a), dtype=bool)
-    ekey = a * N + b  # forward steps have a positive index offset: a < b
-    by_key, by_a, by_b = np.argsort(ekey), np.argsort(a, kind="stable"), np.argsort(b, kind="stable")
-    a_sorted, b_sorted = a[by_a], b[by_b]
+    D = len(steps)
+    F = D // 2  # steps[F + f] is forward step f (positive index offset); steps[D - 1 - k] = -steps[k]
+    strides = np.array([int(np.prod(shape[i + 1:])) for i in range(len(shape))], dtype=np.int64)
+    dir_offset = steps @ strides
+    dir_length = np.linalg.norm(steps, axis=1) * res
+    bits = np.zeros((N, (D + 7) // 8), dtype=np.uint8)
+    eid = np.full((F, N), -1, dtype=np.int64)  # edge id of (forward direction, lower node)
+    a_l, f_l = [], []
+    count = 0
+    for f in range(F):
+        d = F + f
+        sa = tuple(slice(max(0, -o), m - max(0, o)) for o, m in zip(steps[d], shape, strict=True))
+        ea = idx[sa].ravel()
+        ea = ea[valid[ea] & valid[ea + dir_offset[d]]]
+        eid[f, ea] = np.arange(count, count + ea.size)
+        count += ea.size
+        a_l.append(ea)
+        f_l.append(np.full(ea.size, f))
+        bits[ea, d >> 3] |= np.uint8(1 << (d & 7))
+        o = D - 1 - d
+        bits[ea + dir_offset[d], o >> 3] |= np.uint8(1 << (o & 7))
+    a, fd = np.concatenate(a_l), np.concatenate(f_l)
+    b = a + dir_offset[F + fd]
+    checked = np.zeros(count, dtype=bool)
+    alive = np.ones(count, dtype=bool)
+    fwd_off = dir_offset[F:]
+    off_order = np.argsort(fwd_off)
+    graph = StrideGraph(np.where(valid, rate, 0.0), bits, dir_offset, dir_length)
 
     def check(edges: np.ndarray) -> None:
-        edges = np.unique(edges[~checked[edges]])
+        edges = np.unique(edges[edges >= 0])
+        edges = edges[~checked[edges]]
         if edges.size:
             ok = np.asarray(problem.motion_valid(q[a[edges]], q[b[edges]]), dtype=bool)
             checked[edges] = True
-            alive[edges[~ok]] = False
+            gone = edges[~ok]
+            alive[gone] = False
+            for e in gone:  # clear both directions' bits
+                d = F + int(fd[e])
+                o = D - 1 - d
+                graph.edge_bits[a[e], d >> 3] &= np.uint8(~(1 << (d & 7)) & 0xFF)
+                graph.edge_bits[b[e], o >> 3] &= np.uint8(~(1 << (o & 7)) & 0xFF)
 
     s, g = ends
     for _ in range(max_rounds):
-        graph = csr_matrix((w[alive], (a[alive], b[alive])), shape=(N, N))
-        dist, pred = dijkstra(graph, directed=False, indices=s, return_predecessors=True)
-        if not np.isfinite(dist[g]):
+        res_ = search(graph, s, g)
+        if not res_.found:
             return None
-        nodes = [g]
-        while nodes[-1] != s:
-            nodes.append(int(pred[nodes[-1]]))
-        nodes = np.asarray(nodes[::-1], dtype=np.int64)
+        nodes = np.asarray(res_.path, dtype=np.int64)
+        if nodes.size < 2:
+            return np.concatenate([problem.start[None], q[nodes], problem.goal[None]])
         u, v = np.minimum(nodes[:-1], nodes[1:]), np.maximum(nodes[:-1], nodes[1:])
-        path_edges = by_key[np.searchsorted(ekey, u * N + v, sorter=by_key)]
+        f = off_order[np.searchsorted(fwd_off, v - u, sorter=off_order)]
+        path_edges = eid[f, u]
         check(path_edges)
         bad = path_edges[~alive[path_edges]]
         if bad.size == 0:
             return np.concatenate([problem.start[None], q[nodes], problem.goal[None]])
         # an invalid edge means an obstacle nearby: check every edge at its two nodes in one batch
         near = np.unique(np.concatenate([a[bad], b[bad]]))
-        parts = [by_a[np.searchsorted(a_sorted, x):np.searchsorted(a_sorted, x, side="right")] for x in near]
-        parts += [by_b[np.searchsorted(b_sorted, x):np.searchsorted(b_sorted, x, side="right")] for x in near]
-        check(np.concatenate(parts))
+        below = near[None, :] - fwd_off[:, None]  # the lower nodes of the edges ending at `near`
+        check(np.concatenate([eid[:, near].ravel(), eid[np.nonzero(below >= 0)[0], below[below >= 0]]]))
     return False
-
-
-def straight_motion_valid(problem: Any) -> bool:
-    """``problem.motion_valid(start, goal)``, with its samples checked in one batch (same samples, faster)."""
-    q0, q1 = problem.start, problem.goal
-    steps = max(int(np.ceil(np.max(np.abs(q1 - q0)) / problem.motion_resolution_rad)), 1)
-    w = q0 + np.linspace(0.0, 1.0, steps + 1)[:, None] * (q1 - q0)
-    return bool(np.all(problem.is_valid(w)))
 
 
 def _check(fam: Family, table: dict[str, Any], name: str, source: str) -> tuple[Any, dict[str, Any]]:
@@ -741,7 +751,7 @@ def _check(fam: Family, table: dict[str, Any], name: str, source: str) -> tuple[
         if exc.field in ("task.start_deg", "task.goal_deg"):
             raise _Reject("start_invalid" if exc.field == "task.start_deg" else "goal_invalid") from None
         raise FamilyError(fam.source, "", f"a draw gives an unusable scenario: {exc}") from None
-    straight = straight_motion_valid(problem)
+    straight = bool(problem.motion_valid(problem.start, problem.goal))
     if fam.fields["task.require_detour"] and straight:
         raise _Reject("straight_motion_valid")
     path = lattice_path(problem, fam.check_resolution_deg, CHECK_ROUNDS)
