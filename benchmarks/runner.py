@@ -186,10 +186,13 @@ def finalize(run_dir: Path, runs: list[RunSpec]) -> None:
     else:
         write_table(prog_path, PROGRESS_COLUMNS, [])
     from benchmarks.optimum import run_optima
+    from benchmarks.report.families import write_family_report
 
     optima = run_optima(run_dir, runs, df)  # once per problem, reused on resume
     write_table(run_dir / "summary.csv", SUMMARY_COLUMNS, summary_table(df, optima))
-    write_summary_md(run_dir, load_run(run_dir))
+    run = load_run(run_dir)
+    write_summary_md(run_dir, run)
+    write_family_report(run)  # statistics across problems, when the suite has families
 
 
 # ====================================================================== progress display
@@ -411,6 +414,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     from benchmarks.report.summary import format_summary, load_run
 
     print()
-    print(format_summary(load_run(run_dir)))
-    print(f"\nwrote {run_dir}/runs.csv, summary.csv, summary.md, progress.csv, paths/, meta.json")
+    run = load_run(run_dir)
+    print(format_summary(run))
+    from benchmarks.report.families import family_tables, format_family_summary, has_families
+
+    fam = has_families(run.runs)
+    if fam:
+        print(format_family_summary(family_tables(run.runs)[0]))
+    print(f"\nwrote {run_dir}/runs.csv, summary.csv, summary.md, progress.csv, paths/, meta.json"
+          + (", family_summary.csv, family_summary.md, family_wins.csv" if fam else ""))
     return 0

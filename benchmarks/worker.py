@@ -131,6 +131,7 @@ def base_row(task: dict[str, Any]) -> dict[str, Any]:
     """The run-identifying fields of a row (the rest empty)."""
     row: dict[str, Any] = dict.fromkeys(RUNS_COLUMNS)
     row.update(run_id=task["run_id"], run_index=task["index"], suite=task["suite"], scenario=task["scenario"],
+               family=task.get("family", ""),
                sweep=canonical_json(task["sweep"]), label=task["label"], planner=task["planner"],
                options=canonical_json(task["options"]), seed=task["seed"], time_limit_s=task["time_limit_s"],
                max_iterations=task.get("max_iterations"),
