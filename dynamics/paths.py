@@ -15,7 +15,7 @@ from __future__ import annotations
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from scipy.interpolate import make_interp_spline
+from scipy.interpolate import BPoly, make_interp_spline
 
 __all__ = ["CurveLike", "JointPath", "as_joint_path"]
 
@@ -42,10 +42,10 @@ class CurveLike(Protocol):
 class _ScipyCurve:
     """Adapter: a scipy BSpline / PPoly-like spline (``spl(x, nu)``) as a :class:`CurveLike`."""
 
-    def __init__(self, spline: Any, domain: tuple[float, float]) -> None:
+    def __init__(self, spline: Any, domain: tuple[float, float], knots: Any = None) -> None:
         self.spline = spline
         self.domain = domain
-        self.knots = np.asarray(getattr(spline, "t", []), dtype=float)
+        self.knots = np.asarray(getattr(spline, "t", []) if knots is None else knots, dtype=float)
 
     def __call__(self, u: Any) -> np.ndarray:
         return np.asarray(self.spline(u))
@@ -126,6 +126,29 @@ class JointPath:
         else:
             raise ValueError(f"unknown path kind {kind!r}; use 'cubic' or 'linear'")
         return cls(_ScipyCurve(spl, (0.0, 1.0)))
+
+    @classmethod
+    def from_trajectory(cls, times: np.ndarray, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> JointPath:
+        """The geometric path of a sampled trajectory, parameterised by its own time u = t.
+
+        The quintic Hermite interpolant of (q, qd, qdd) at the samples (C2; scipy
+        ``BPoly.from_derivatives``): a trajectory that is itself piecewise quintic with (q, qd, qdd)
+        consistent at the samples, like direct collocation's output, is reproduced exactly, so the
+        path's curvature is the trajectory's, not that of a spline through resampled points. At a
+        rest end q'(u) = qd = 0 (the timing laws handle it: the speed there is then free).
+
+        Args:
+            times: (k,) s, strictly increasing (k >= 2).
+            q, qd, qdd: (k, n) rad, rad/s, rad/s^2.
+        """
+        t = np.asarray(times, dtype=float).reshape(-1)
+        arrs = [np.asarray(a, dtype=float) for a in (q, qd, qdd)]
+        if len(t) < 2 or np.any(np.diff(t) <= 0):
+            raise ValueError("a trajectory path needs at least two samples at strictly increasing times")
+        if any(a.ndim != 2 or a.shape != arrs[0].shape or len(a) != len(t) for a in arrs):
+            raise ValueError(f"q, qd, qdd must all be (k, n) with k = {len(t)}")
+        spl = BPoly.from_derivatives(t, np.stack(arrs, axis=1))
+        return cls(_ScipyCurve(spl, (float(t[0]), float(t[-1])), knots=t))
 
     # --------------------------------------------------------- evaluation
 

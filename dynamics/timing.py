@@ -57,8 +57,11 @@ from dynamics.paths import JointPath, as_joint_path
 from dynamics.trajectory import Trajectory
 
 __all__ = [
+    "DenseCheck",
     "TimingResult",
     "TimingStatus",
+    "arc_length_grid",
+    "dense_check",
     "fixed_duration_trajectory",
     "minimum_jerk_samples",
     "toppra_trajectory",
@@ -163,6 +166,7 @@ class TimingStatus(StrEnum):
     OK = "ok"
     INFEASIBLE = "infeasible"  # no rest-to-rest motion along this path within the limits
     FAILED = "failed"  # the solver failed for a numerical reason
+    UNVERIFIED = "unverified"  # a timing was found, but the dense check finds a limit exceeded by > tolerance
 
     def __str__(self) -> str:
         return self.value
@@ -181,10 +185,15 @@ class TimingResult:
             (<= 0: within the limits; nan without a torque limit or unless ok).
         velocity_overshoot: same for |qd_j| / qd_max_j.
         acceleration_overshoot: same for |qdd_j| / qdd_max_j.
-        limit_scale: factor applied to every limit inside TOPP-RA in the accepted run (1 = none).
+        limit_scale: smallest factor applied to a limit inside TOPP-RA in the accepted run (1 = none).
+        limit_factors: per limit ("velocity", "acceleration", "torque") the (n,) factors given to
+            TOPP-RA in the accepted run: only the joints whose limit the dense check found broken are
+            backed off.
         attempts: number of TOPP-RA runs.
+        refinements: number of times the grid was refined where the dense check found an overshoot.
         gridpoints: (N + 1,) path parameters u of the TOPP-RA grid.
         sd: (N + 1,) path velocities du/dt at the grid points (constant du2/dt2 in between).
+        check: the dense check of the accepted run (:class:`DenseCheck`).
     """
 
     status: TimingStatus
@@ -196,12 +205,21 @@ class TimingResult:
     acceleration_overshoot: float = float("nan")
     limit_scale: float = 1.0
     attempts: int = 0
+    refinements: int = 0
+    limit_factors: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     gridpoints: np.ndarray | None = field(default=None, repr=False)
     sd: np.ndarray | None = field(default=None, repr=False)
+    check: DenseCheck | None = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
+        """Verified: found, and every limit holds on the dense check within the tolerance."""
         return self.status is TimingStatus.OK
+
+    @property
+    def found(self) -> bool:
+        """A timing exists (ok or unverified): ``duration_s`` and ``trajectory`` are set."""
+        return self.status in (TimingStatus.OK, TimingStatus.UNVERIFIED)
 
     @property
     def max_overshoot(self) -> float:
@@ -318,6 +336,108 @@ def _overshoot(x: np.ndarray, lim: np.ndarray | None) -> float:
     return float(np.max(np.abs(x) / lim) - 1.0)
 
 
+
+LIMIT_NAMES = ("velocity", "acceleration", "torque")
+
+
+@dataclass
+class DenseCheck:
+    """Dense samples of a constant-path-acceleration timing and how well they keep the limits.
+
+    The law: on grid interval i, the path parameter u has the constant second derivative
+    (sd_{i+1}^2 - sd_i^2) / (2 (u_{i+1} - u_i)) (toppra's ``ParametrizeConstAccel``; also the
+    dynamic ruler's law). Samples: ``per_interval + 1`` per interval, both one-sided ends included
+    (qdd and tau jump at grid points, where the path acceleration changes).
+
+    Attributes:
+        t, u, ud, udd: (N (per_interval + 1),) time s, path parameter, du/dt, d2u/dt2.
+        q, qd, qdd, tau: (same, n) rad, rad/s, rad/s^2, N·m (tau by ``arm.inverse_dynamics``).
+        tg: (N + 1,) times of the grid points, s; ``tg[-1]`` is the duration.
+        overshoot: limit name -> max over samples and joints of |x_j| / x_max_j - 1 (nan: no limit).
+        joint_overshoot: limit name -> (n,) the same per joint (None: no limit).
+        bad_intervals: (N,) True where a sample exceeds some limit by more than the tolerance.
+    """
+
+    t: np.ndarray
+    u: np.ndarray
+    ud: np.ndarray
+    udd: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray
+    tg: np.ndarray
+    overshoot: dict[str, float]
+    joint_overshoot: dict[str, np.ndarray | None]
+    bad_intervals: np.ndarray
+
+    @property
+    def max_overshoot(self) -> float:
+        v = [x for x in self.overshoot.values() if np.isfinite(x)]
+        return max(v) if v else float("nan")
+
+    def cost(self, weight: np.ndarray | None = None) -> float:
+        """Integral of sum_j (w_j tau_j)^2 dt over the samples (trapezoid; the one-sided ends of each
+        interval share a time, so the jumps of tau at grid points cost nothing), (N·m)^2·s."""
+        w = np.ones(self.tau.shape[1]) if weight is None else np.asarray(weight, dtype=float)
+        return float(np.trapezoid(np.sum((w * self.tau) ** 2, axis=1), self.t))
+
+    def trajectory(self) -> Trajectory:
+        """The samples as a :class:`Trajectory` (each interval's right end dropped, the last kept, so
+        that times increase strictly; qd = 0 exactly at a rest end)."""
+        per = len(self.t) // (len(self.tg) - 1)
+        keep = np.ones(len(self.t), dtype=bool)
+        keep[np.arange(per - 1, len(self.t) - 1, per)] = False
+        tr = Trajectory(times=self.t[keep], q=self.q[keep], qd=self.qd[keep].copy(), qdd=self.qdd[keep],
+                        tau=self.tau[keep])
+        return tr
+
+
+def dense_check(arm: PlanarArm, jp: JointPath, grid: np.ndarray, sd: np.ndarray, per_interval: int,
+                limits: dict[str, np.ndarray | None], tolerance: float) -> DenseCheck:
+    """Sample the constant-acceleration law on (grid, sd) densely and measure every limit.
+
+    Args:
+        arm: the arm (tau by its RNEA).
+        jp: the path.
+        grid: (N + 1,) increasing path parameters u.
+        sd: (N + 1,) du/dt at the grid points (>= 0, sd_i + sd_{i+1} > 0).
+        per_interval: samples inside each interval (plus its two ends).
+        limits: {"velocity", "acceleration", "torque"} -> (n,) limit or None.
+        tolerance: relative overshoot above which an interval counts as bad.
+
+    Raises:
+        FloatingPointError: a zero path velocity over a whole interval.
+    """
+    t, u, ud, udd, tg = _const_accel_samples(jp, grid, sd, per_interval)
+    q, qd, qdd = _joint_kinematics(jp, u, ud, udd)
+    tau = arm.inverse_dynamics(q, qd, qdd)
+    values = {"velocity": qd, "acceleration": qdd, "torque": tau}
+    N = len(grid) - 1
+    bad = np.zeros(N, dtype=bool)
+    over: dict[str, float] = {}
+    joint: dict[str, np.ndarray | None] = {}
+    for name in LIMIT_NAMES:
+        lim = limits.get(name)
+        if lim is None:
+            over[name], joint[name] = float("nan"), None
+            continue
+        r = np.abs(values[name]) / lim - 1.0  # (samples, n)
+        joint[name] = r.max(axis=0)
+        over[name] = float(r.max())
+        bad |= (r.max(axis=1) > tolerance).reshape(N, per_interval + 1).any(axis=1)
+    return DenseCheck(t, u, ud, udd, q, qd, qdd, tau, tg, over, joint, bad)
+
+
+def refine_grid(grid: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """The grid with every bad interval (and its neighbours) cut in two; (N + 1,) -> (N + 1 + added,)."""
+    b = np.asarray(bad, dtype=bool).copy()
+    b[1:] |= bad[:-1]
+    b[:-1] |= bad[1:]
+    mids = 0.5 * (grid[:-1] + grid[1:])[b]
+    return np.sort(np.concatenate([grid, mids]))
+
+
 def toppra_trajectory(
     arm: PlanarArm,
     path: Any,
@@ -330,7 +450,8 @@ def toppra_trajectory(
     max_gridpoints: int = 4000,
     check_per_interval: int = 8,
     tolerance: float = 1e-4,
-    max_attempts: int = 4,
+    max_attempts: int = 6,
+    max_refinements: int = 3,
     samples: int | None = 501,
     solver_wrapper: str = "seidel",
 ) -> TimingResult:
@@ -345,9 +466,14 @@ def toppra_trajectory(
         grid_step_rad: largest joint arc length between TOPP-RA grid points, rad.
         min_gridpoints, max_gridpoints: bounds on the number of grid intervals N.
         check_per_interval: dense check samples per grid interval (plus its two ends).
-        tolerance: accepted relative overshoot of any limit in the dense check; above it the
-            limits given to TOPP-RA are scaled down by the overshoot and TOPP-RA runs again.
-        max_attempts: largest number of TOPP-RA runs.
+        tolerance: accepted relative overshoot of any limit in the dense check. Above it, the grid
+            intervals where the check found the overshoot (and their neighbours) are cut in two and
+            TOPP-RA runs again (at most ``max_refinements`` times, while the grid stays within
+            ``max_gridpoints``); after that, only the broken limits are backed off (each joint's limit
+            by its own measured overshoot) and TOPP-RA runs again.
+        max_attempts: largest number of TOPP-RA runs. When the last still overshoots, the status is
+            ``unverified`` and the reason says by how much (never ``ok``).
+        max_refinements: largest number of grid refinements.
         samples: number of output samples, evenly spaced in time (None: every check sample).
         solver_wrapper: toppra's LP solver ("seidel", or "qpoases"/"ecos" if installed).
 
@@ -363,8 +489,10 @@ def toppra_trajectory(
     vlim, alim, tlim = _limit(qd_max, n, "qd_max"), _limit(qdd_max, n, "qdd_max"), _limit(tau_max, n, "tau_max")
     if vlim is None and alim is None and tlim is None:
         raise ValueError("toppra_trajectory needs at least one of qd_max, qdd_max, tau_max")
-    if not (grid_step_rad > 0 and check_per_interval >= 1 and max_attempts >= 1 and tolerance >= 0):
-        raise ValueError("grid_step_rad > 0, check_per_interval >= 1, max_attempts >= 1, tolerance >= 0 required")
+    if not (grid_step_rad > 0 and check_per_interval >= 1 and max_attempts >= 1 and tolerance >= 0
+            and max_refinements >= 0):
+        raise ValueError("grid_step_rad > 0, check_per_interval >= 1, max_attempts >= 1, tolerance >= 0, "
+                         "max_refinements >= 0 required")
     if jp.length == 0:
         q = jp(np.array([jp.domain[0], jp.domain[0]]))
         z = np.zeros_like(q)
@@ -372,24 +500,15 @@ def toppra_trajectory(
         return TimingResult(TimingStatus.OK, "zero-length path", tr, 0.0, attempts=0)
 
     N = int(np.clip(np.ceil(jp.length / grid_step_rad), min_gridpoints, max_gridpoints))
-    s_grid = np.linspace(0.0, jp.length, N + 1)
-    grid = jp.parameter_at(s_grid)
-    grid[0], grid[-1] = jp.domain
-    grid = np.maximum.accumulate(grid)
-    if np.any(np.diff(grid) <= 0):
+    grid = arc_length_grid(jp, N, max_points=max_gridpoints)
+    if grid is None:
         return TimingResult(TimingStatus.FAILED, "could not place an increasing TOPP-RA grid on the path")
 
     # a path through a configuration that cannot even be held still is infeasible at any speed
     if tlim is not None:
-        qs = jp(grid)
-        over = np.abs(arm.static_torques(qs)) - tlim
-        if np.any(over > 0):
-            i, j = np.unravel_index(np.argmax(over / tlim), over.shape)
-            return TimingResult(
-                TimingStatus.INFEASIBLE,
-                f"joint {j + 1} needs {abs(arm.static_torques(qs[i])[j]):.2f} N·m to hold the arm at "
-                f"{100 * s_grid[i] / jp.length:.1f}% of the path, over its limit {tlim[j]:.2f} N·m",
-            )
+        reason = static_infeasibility(arm, jp, grid, tlim)
+        if reason:
+            return TimingResult(TimingStatus.INFEASIBLE, reason)
 
     try:
         import toppra.algorithm as talgo
@@ -402,18 +521,25 @@ def toppra_trajectory(
     def inv_dyn(q: np.ndarray, qd: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         return arm.inverse_dynamics(q, qd, qdd)
 
-    scale = 1.0
-    result = TimingResult(TimingStatus.FAILED, "no TOPP-RA run")
+    limits = {"velocity": vlim, "acceleration": alim, "torque": tlim}
+    factors = {k: np.ones(n) for k, v in limits.items() if v is not None}
+    refinements = 0
+    result: TimingResult | None = None
+    chk: DenseCheck | None = None
     for attempt in range(1, max_attempts + 1):
+        scaled = {k: limits[k] * f for k, f in factors.items()}
+        scale = float(min(f.min() for f in factors.values()))
         cons: list[Any] = []
         if vlim is not None:
-            cons.append(tc.JointVelocityConstraint(np.c_[-vlim, vlim] * scale))
+            cons.append(tc.JointVelocityConstraint(np.c_[-scaled["velocity"], scaled["velocity"]]))
         if alim is not None:
+            a = scaled["acceleration"]
             cons.append(tc.JointAccelerationConstraint(
-                np.c_[-alim, alim] * scale, discretization_scheme=tc.DiscretizationType.Interpolation))
+                np.c_[-a, a], discretization_scheme=tc.DiscretizationType.Interpolation))
         if tlim is not None:
-            cons.append(_batched_torque_constraint(inv_dyn, np.c_[-tlim, tlim] * scale,
+            cons.append(_batched_torque_constraint(inv_dyn, np.c_[-scaled["torque"], scaled["torque"]],
                                                    tc.DiscretizationType.Interpolation))
+        failure = None
         try:
             inst = talgo.TOPPRA(cons, tpath, gridpoints=grid, solver_wrapper=solver_wrapper,
                                 parametrizer="ParametrizeConstAccel")
@@ -422,50 +548,135 @@ def toppra_trajectory(
             code = data.return_code
             sd = None if data.sd_vec is None else np.asarray(data.sd_vec, dtype=float)
         except Exception as exc:  # toppra raises assorted errors on degenerate input
-            return TimingResult(TimingStatus.FAILED, f"toppra raised {type(exc).__name__}: {exc}",
-                                attempts=attempt, limit_scale=scale)
-        if sd is None or not np.all(np.isfinite(sd)) or getattr(code, "name", "") != "Ok":
-            status = TimingStatus.INFEASIBLE if getattr(code, "name", "") == "FailUncontrollable" else \
-                TimingStatus.FAILED
-            return TimingResult(status, f"toppra: {getattr(code, 'value', code)}"
-                                + (f" (limits scaled by {scale:.4f})" if scale != 1 else ""),
-                                attempts=attempt, limit_scale=scale)
-        sd = np.maximum(sd, 0.0)
-        try:
-            t, u, ud, udd, tg = _const_accel_samples(jp, grid, sd, check_per_interval)
-        except FloatingPointError as exc:
-            return TimingResult(TimingStatus.FAILED, str(exc), attempts=attempt, limit_scale=scale)
-        q, qd, qdd = _joint_kinematics(jp, u, ud, udd)
-        tau = arm.inverse_dynamics(q, qd, qdd)
-        over = (_overshoot(tau, tlim), _overshoot(qd, vlim), _overshoot(qdd, alim))
-        result = TimingResult(TimingStatus.OK, "", None, float(tg[-1]), *over, limit_scale=scale,
-                              attempts=attempt, gridpoints=grid, sd=sd)
-        worst = result.max_overshoot
-        if not (worst > tolerance):
+            failure = TimingResult(TimingStatus.FAILED, f"toppra raised {type(exc).__name__}: {exc}",
+                                   attempts=attempt, limit_scale=scale)
+        else:
+            if sd is None or not np.all(np.isfinite(sd)) or getattr(code, "name", "") != "Ok":
+                status = TimingStatus.INFEASIBLE if getattr(code, "name", "") == "FailUncontrollable" else \
+                    TimingStatus.FAILED
+                failure = TimingResult(status, f"toppra: {getattr(code, 'value', code)}"
+                                       + (f" (limits scaled down to x{scale:.4f})" if scale != 1 else ""),
+                                       attempts=attempt, limit_scale=scale)
+        if failure is None:
+            sd = np.maximum(sd, 0.0)
+            try:
+                chk = dense_check(arm, jp, grid, sd, check_per_interval, limits, tolerance)
+            except FloatingPointError as exc:
+                failure = TimingResult(TimingStatus.FAILED, str(exc), attempts=attempt, limit_scale=scale)
+        if failure is not None:
+            if result is None:
+                return failure
+            # a retry failed: keep the previous (overshooting) timing, marked unverified below
+            result.reason = f"after the retry failed ({failure.reason}): "
             break
-        if attempt < max_attempts:
-            scale = scale / (1.0 + worst) * (1.0 - 0.25 * tolerance)
-            log.debug("TOPP-RA overshoot %.3g%%, retrying with limits x %.5f", 100 * worst, scale)
+        o = chk.overshoot
+        result = TimingResult(TimingStatus.OK, "", None, float(chk.tg[-1]), o["torque"], o["velocity"],
+                              o["acceleration"], limit_scale=scale, attempts=attempt, refinements=refinements,
+                              limit_factors={k: f.copy() for k, f in factors.items()}, gridpoints=grid, sd=sd)
+        result.check = chk
+        worst = chk.max_overshoot
+        if not (worst > tolerance) or attempt == max_attempts:
+            break
+        bad = chk.bad_intervals
+        refined = refine_grid(grid, bad)
+        if refinements < max_refinements and len(refined) - 1 <= max_gridpoints:
+            grid = refined
+            refinements += 1
+            log.debug("TOPP-RA overshoot %.3g%%, refining %d intervals", 100 * worst, int(bad.sum()))
+        else:
+            for k, jo in chk.joint_overshoot.items():
+                if jo is not None:
+                    broken = jo > tolerance
+                    factors[k][broken] *= (1.0 - 0.25 * tolerance) / (1.0 + jo[broken])
+            log.debug("TOPP-RA overshoot %.3g%%, backing off the broken limits", 100 * worst)
+    assert result is not None and chk is not None
+    if result.max_overshoot > tolerance:
+        worst_name = max((k for k in LIMIT_NAMES if np.isfinite(result.check.overshoot[k])),
+                         key=lambda k: result.check.overshoot[k])
+        result.status = TimingStatus.UNVERIFIED
+        result.reason += (f"the {worst_name} limit is still exceeded by {100 * result.max_overshoot:.3g}% "
+                          f"between grid points after {result.attempts} TOPP-RA runs "
+                          f"({result.refinements} grid refinements, limits scaled down to x"
+                          f"{result.limit_scale:.4f}; tolerance {tolerance:g})")
     else:
-        result.reason = (f"limits still exceeded by {100 * result.max_overshoot:.3f}% after "
-                         f"{max_attempts} TOPP-RA runs")
+        result.reason = ""
+    chk = result.check
+    sd, grid = result.sd, result.gridpoints
+    tg = chk.tg
 
     # output samples
     if samples is None:
-        keep = np.concatenate([np.ones(len(t) - 1, dtype=bool), [True]])
-        # drop each interval's right end (it repeats the next interval's left end), keep the last
-        per = check_per_interval + 1
-        keep[np.arange(per - 1, len(t) - 1, per)] = False
-        tt, qq, qqd, qqdd = t[keep], q[keep], qd[keep], qdd[keep]
-    else:
-        tt = np.linspace(0.0, tg[-1], max(int(samples), 2))
-        i = np.clip(np.searchsorted(tg, tt, side="right") - 1, 0, len(tg) - 2)
-        x = sd**2
-        a = (x[1:] - x[:-1]) / (2 * np.diff(grid))
-        lt = tt - tg[i]
-        uu = np.minimum(grid[i] + sd[i] * lt + 0.5 * a[i] * lt**2, grid[i + 1])
-        uu[-1] = grid[-1]
-        qq, qqd, qqdd = _joint_kinematics(jp, uu, sd[i] + a[i] * lt, a[i])
-        qqd[[0, -1]] = 0.0
+        result.trajectory = chk.trajectory()
+        return result
+    tt = np.linspace(0.0, tg[-1], max(int(samples), 2))
+    i = np.clip(np.searchsorted(tg, tt, side="right") - 1, 0, len(tg) - 2)
+    x = sd**2
+    a = (x[1:] - x[:-1]) / (2 * np.diff(grid))
+    lt = tt - tg[i]
+    uu = np.minimum(grid[i] + sd[i] * lt + 0.5 * a[i] * lt**2, grid[i + 1])
+    uu[-1] = grid[-1]
+    qq, qqd, qqdd = _joint_kinematics(jp, uu, sd[i] + a[i] * lt, a[i])
+    qqd[[0, -1]] = 0.0
     result.trajectory = Trajectory(times=tt, q=qq, qd=qqd, qdd=qqdd, tau=arm.inverse_dynamics(qq, qqd, qqdd))
     return result
+
+
+#: largest grid density relative to the even spacing in arc length (see :func:`arc_length_grid`)
+DENSITY_CAP = 8.0
+
+
+def arc_length_grid(jp: JointPath, N: int, curvature_weight: bool = True,
+                    max_points: int | None = None) -> np.ndarray | None:
+    """Path parameters u of a grid of at least N intervals, evenly spaced in joint arc length, with
+    extra points where the path bends sharply; ends exact; None if the grid is not increasing.
+
+    With ``curvature_weight`` the grid equidistributes the density max(1, sqrt(kappa / kappa_med)) ds
+    (kappa(s) = ||d2q/ds2|| the path's curvature, kappa_med its median): the error of a constant-
+    acceleration timing between grid points grows as h^2 kappa, so intervals shrink as 1/sqrt(kappa)
+    where the path bends more than usual (e.g. where a trajectory planner's path nearly stops and
+    turns), and the number of intervals grows by the integral of that density (at most
+    ``max_points`` intervals, when given).
+    """
+    N = int(N)
+    if not curvature_weight:
+        u_s = None
+    else:
+        m = max(4 * N, 2000)
+        s = np.linspace(0.0, jp.length, m + 1)
+        u = jp.parameter_at(s)
+        d1, d2 = jp.derivative(u, 1), jp.derivative(u, 2)
+        sp2 = np.maximum(np.sum(d1 * d1, axis=-1), 1e-300)
+        t = d1 / np.sqrt(sp2)[:, None]
+        normal = d2 - np.sum(d2 * t, axis=-1)[:, None] * t
+        kappa = np.linalg.norm(normal, axis=-1) / sp2
+        kappa = np.where(np.isfinite(kappa), kappa, 0.0)
+        med = float(np.median(kappa))
+        dens = np.clip(np.sqrt(kappa / med), 1.0, DENSITY_CAP) if med > 0 else np.ones_like(kappa)
+        total = N * float(np.mean(0.5 * (dens[1:] + dens[:-1])))
+        if max_points is not None and total > max_points > N:
+            # shrink the extra density so the grid fits; the uniform part keeps steps <= L / N
+            dens = 1.0 + (dens - 1.0) * (max_points - N) / (total - N)
+        cum = np.concatenate([[0.0], np.cumsum(0.5 * (dens[1:] + dens[:-1]) * np.diff(s))])
+        Nw = max(N, int(np.ceil(N * cum[-1] / jp.length)))
+        if max_points is not None:
+            Nw = min(Nw, max(max_points, N))
+        u_s = np.interp(np.linspace(0.0, cum[-1], Nw + 1), cum, s)
+    s_grid = np.linspace(0.0, jp.length, N + 1) if u_s is None else u_s
+    grid = jp.parameter_at(s_grid)
+    grid[0], grid[-1] = jp.domain
+    grid = np.maximum.accumulate(grid)
+    return None if np.any(np.diff(grid) <= 0) else grid
+
+
+def static_infeasibility(arm: PlanarArm, jp: JointPath, grid: np.ndarray, tlim: np.ndarray) -> str:
+    """Why the path cannot be held still somewhere on the grid ('' if it can): the first joint over its
+    torque limit at rest."""
+    qs = jp(grid)
+    st = arm.static_torques(qs)
+    over = np.abs(st) - tlim
+    if not np.any(over > 0):
+        return ""
+    i, j = np.unravel_index(np.argmax(over / tlim), over.shape)
+    frac = 100 * jp.arc_length(grid[i]) / jp.length
+    return (f"joint {j + 1} needs {abs(st[i, j]):.2f} N·m to hold the arm at {float(frac):.1f}% of the path, "
+            f"over its limit {tlim[j]:.2f} N·m")
