@@ -1,0 +1,505 @@
+"""The dynamic ruler: the best timing of a geometric path at a fixed duration, under every limit.
+
+For a path q(u) (a :class:`dynamics.paths.JointPath`), :func:`dynamic_ruler` finds the rest-to-rest
+timing u(t) of duration T that minimises the torque cost
+
+    J = integral_0^T sum_j (w_j tau_j(t))^2 dt
+
+subject to |tau_j| <= tau_max_j, |qd_j| <= qd_max_j and |qdd_j| <= qdd_max_j (those given). This is
+the path-timing problem of Verscheure, Demeulenaere, Swevers, De Schutter and Diehl ("Time-optimal path
+tracking for robots: a convex optimization approach", IEEE TAC 54(10), 2009) with their energy
+objective. With sigma = (u - u0) / (u1 - u0) in [0, 1], b(sigma) = sigma_dot^2 and a = sigma_ddot,
+
+    qd = q' sqrt(b),   qdd = q' a + q'' b,   tau = m(sigma) a + c(sigma) b + g(sigma),
+
+with m = M(q) q', c = M(q) q'' + q'^T Gamma(q) q' and g the gravity torque, all three from the arm's
+batched RNEA (``arm.inverse_dynamics``): g = RNEA(q, 0, 0), m = RNEA(q, 0, q') - g,
+c = RNEA(q, q', q'') - g (toppra's torque constraint uses the same three calls).
+
+**Discretisation.** N intervals of the grid (:func:`dynamics.timing.arc_length_grid`: even in joint
+arc length, denser where the path bends); b is linear and a constant on each interval (so
+b_{i+1} - b_i = 2 a_i (sigma_{i+1} - sigma_i)), which is exactly toppra's constant-acceleration law
+(:func:`dynamics.timing.dense_check` samples both the same way). Every limit is imposed at both
+one-sided ends of every interval (speed: at the grid points), the interval's duration is the exact
+dt_i = 2 dsigma_i / (sqrt(b_i) + sqrt(b_{i+1})), and the cost is the trapezoid of the two end values
+over dt_i. Rest to rest: b = 0 at an end where q' != 0; where the path's own parameter stops
+(q' = 0, e.g. a trajectory planner's path parameterised by its time), qd = 0 already and b is free.
+
+**Formulation, and why not a convex solver.** In (a, b) every constraint is linear and the cost is
+convex (each term is a square over the concave sqrt(b_i) + sqrt(b_{i+1})), and so is the duration
+sum(dt_i) <= T: the problem with "<= T" is convex (Verscheure's). But the scenario asks for the
+duration T itself, and for a gravity-loaded arm the cheapest timing is often faster than T (holding
+a load costs torque every second), so "= T" is needed and is not a convex constraint. The ruler
+therefore solves the equality-constrained problem with CasADi + Ipopt, in the variables
+w_i = T sqrt(b_i) (the path speed scaled by T; smooth where sqrt(b) is not), from the feasible
+initial guess of the time-optimal timing slowed down to T (tau then moves linearly from the
+time-optimal torques, within the limits, towards the holding torques, also within them). When the
+multiplier of the duration constraint has the sign of "<= T", the point is also a KKT point of
+the convex relaxation, hence its global optimum: ``globally_optimal`` says so; otherwise the answer
+is a local optimum (``globally_optimal = False``).
+
+**Verification** (the project's 1e-4 rule). tau, qd and qdd are recomputed by the RNEA on
+``check_per_interval`` points inside every interval; when a limit is exceeded by more than
+``tolerance``, the intervals where it happens (and their neighbours) are cut in two and the NLP is
+solved again from the previous answer, at most ``max_refinements`` times, then only the broken
+limits are tightened by their measured overshoot; a result that still overshoots has status
+``unverified`` and says why. The cost reported is the dense one (trapezoid over the check samples).
+
+**T shorter than the path allows.** The time-optimal duration T_min comes from TOPP-RA
+(:func:`dynamics.timing.toppra_trajectory`, verified the same way). When T < T_min no timing of
+duration T keeps the limits; the path is then scored at T_min, where the time-optimal timing is the
+only feasible one: its dense cost, ``feasible_at_T = False`` and ``duration_s = T_min``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from dynamics.arm import PlanarArm
+from dynamics.paths import JointPath, as_joint_path
+from dynamics.timing import (
+    LIMIT_NAMES,
+    DenseCheck,
+    TimingResult,
+    TimingStatus,
+    _limit,
+    arc_length_grid,
+    dense_check,
+    refine_grid,
+    static_infeasibility,
+    toppra_trajectory,
+)
+from dynamics.trajectory import Trajectory
+
+__all__ = ["DEFAULT_INTERVALS", "RulerResult", "dynamic_ruler", "path_coefficients"]
+
+#: default number of grid intervals of the ruler's NLP (error against a 4x finer grid: ``liftbench perf ruler``)
+DEFAULT_INTERVALS = 80
+#: w_i >= this in the interior (w = T sigma_dot: 1 is the mean path speed)
+_W_MIN = 1e-6
+
+
+@dataclass
+class RulerResult:
+    """The dynamic ruler's answer for one path.
+
+    Attributes:
+        status: ``ok`` (found and verified), ``unverified`` (found, a limit exceeded by more than the
+            tolerance on the dense check), ``infeasible`` (no timing keeps the limits at any duration,
+            e.g. a configuration that cannot be held) or ``failed`` (numerical); see ``reason``.
+        reason: why, when not ok; also says when the path was scored at T_min instead of T.
+        cost: integral of sum_j (w_j tau_j)^2 dt along the ruler's timing, dense check, (N·m)^2·s.
+        cost_unweighted: integral of tau^T tau dt along the same timing, (N·m)^2·s.
+        duration_s: the duration the path was scored at (T, or T_min when T < T_min), s.
+        requested_duration_s: T, s.
+        feasible_at_T: T_min <= T (None when T_min is unknown).
+        min_duration_s: T_min from TOPP-RA, s (nan when infeasible / failed).
+        min_duration_verified: TOPP-RA's result kept every limit densely (status ok).
+        verified: the scored timing keeps every limit densely within the tolerance.
+        overshoot: limit name -> max |x_j| / x_max_j - 1 over the dense samples of the scored timing.
+        scored_on: ``"energy-optimal at T"`` or ``"time-optimal (T < T_min)"`` ("" when none).
+        globally_optimal: the NLP's answer is the global optimum (see the module docstring); None
+            when no NLP was solved.
+        nlp_cost: the NLP's own (discretised) cost, (N·m)^2·s.
+        ipopt_status, iterations, solves, refinements, solve_time_s: about the NLP solves.
+        trajectory: the scored timing's samples (interval right ends dropped, see DenseCheck).
+        gridpoints, sd: the grid in u and du/dt at its points (constant d2u/dt2 in between).
+        toppra: TOPP-RA's :class:`TimingResult`.
+    """
+
+    status: TimingStatus
+    reason: str = ""
+    cost: float = float("nan")
+    cost_unweighted: float = float("nan")
+    duration_s: float = float("nan")
+    requested_duration_s: float = float("nan")
+    feasible_at_T: bool | None = None
+    min_duration_s: float = float("nan")
+    min_duration_verified: bool = False
+    verified: bool = False
+    overshoot: dict[str, float] = field(default_factory=dict)
+    scored_on: str = ""
+    globally_optimal: bool | None = None
+    nlp_cost: float = float("nan")
+    ipopt_status: str = ""
+    iterations: int = 0
+    solves: int = 0
+    refinements: int = 0
+    solve_time_s: float = 0.0
+    trajectory: Trajectory | None = field(default=None, repr=False)
+    gridpoints: np.ndarray | None = field(default=None, repr=False)
+    sd: np.ndarray | None = field(default=None, repr=False)
+    check: DenseCheck | None = field(default=None, repr=False)
+    toppra: TimingResult | None = field(default=None, repr=False)
+
+    @property
+    def ok(self) -> bool:
+        return self.status is TimingStatus.OK
+
+    @property
+    def found(self) -> bool:
+        return self.status in (TimingStatus.OK, TimingStatus.UNVERIFIED)
+
+
+def path_coefficients(arm: PlanarArm, jp: JointPath, grid: np.ndarray) -> dict[str, np.ndarray]:
+    """tau = m a + c b + g along the path in sigma = (u - u0) / (u1 - u0), at grid points u (N+1,).
+
+    Returns a dict of (N+1, n) arrays: ``m``, ``c``, ``g`` (N·m per unit of a, b, 1) and ``d1``, ``d2``
+    (q' and q'' in sigma, rad).
+    """
+    span = jp.domain[1] - jp.domain[0]
+    q = jp(grid)
+    d1 = jp.derivative(grid, 1) * span
+    d2 = jp.derivative(grid, 2) * span**2
+    zero = np.zeros_like(q)
+    g = arm.inverse_dynamics(q, zero, zero)
+    m = arm.inverse_dynamics(q, zero, d1) - g
+    c = arm.inverse_dynamics(q, d1, d2) - g
+    return {"m": m, "c": c, "g": g, "d1": d1, "d2": d2}
+
+
+_SOLVERS: dict[tuple, Any] = {}
+_INTERVAL: dict[tuple, Any] = {}
+#: points of every interval where the limits are imposed, at fractions r / (_K - 1) in sigma
+_K = 5
+#: composite Simpson weights on those points (sum 1)
+_SIMPSON = np.array([1.0, 4.0, 2.0, 4.0, 1.0]) / 12.0
+
+
+def _plen(n: int) -> int:
+    """Entries of one interval's parameter vector p_i for n joints."""
+    return 1 + 5 * n * _K + 3 * n + 1 + (_K - 2)
+
+
+def _interval_function(n: int, has_tau: bool, has_acc: bool, has_vel: bool) -> Any:
+    """CasADi function of one grid interval: (w_i, w_{i+1}, p_i) -> (constraints, cost, dt / T).
+
+    p_i = [dsig; (m, c, g, d1, d2) at the _K points of the interval (5 n _K); 1/tau_max, 1/qdd_max,
+    weights (3 n); 1/T^2; max_j (q'_j / qd_max_j)^2 at the _K - 2 interior points]. b is linear and
+    a constant on the interval, so tau, qdd and qd^2 are exact at every point. The constraints are
+    those of the limits present: tau / tau_max and qdd / qdd_max in [-1, 1] at every point (n _K
+    each), the squared speed over its limit <= 1 at the interior points (at the grid points it is a
+    bound on w).
+    """
+    key = (n, has_tau, has_acc, has_vel)
+    if key in _INTERVAL:
+        return _INTERVAL[key]
+    import casadi as ca
+
+    w0, w1 = ca.SX.sym("w0"), ca.SX.sym("w1")
+    p = ca.SX.sym("p", _plen(n))
+    dsig = p[0]
+    pts = [[p[1 + (5 * j + r) * n: 1 + (5 * j + r + 1) * n] for r in range(5)] for j in range(_K)]
+    base = 1 + 5 * n * _K
+    itau, ia, wt = (p[base + r * n: base + (r + 1) * n] for r in range(3))
+    iT2 = p[base + 3 * n]
+    smid = p[base + 3 * n + 1: base + 3 * n + 1 + _K - 2]
+    b0, b1 = w0**2, w1**2
+    a = (b1 - b0) / (2 * dsig)
+    dt = 2 * dsig / (w0 + w1)
+    cons, rate = [], 0
+    for j, (m, c, g, d1, d2) in enumerate(pts):
+        bb = b0 + (b1 - b0) * (j / (_K - 1))
+        tau = (m * a + c * bb) * iT2 + g
+        if has_tau:
+            cons.append(tau * itau)
+        if has_acc:
+            cons.append((d1 * a + d2 * bb) * iT2 * ia)
+        if has_vel and 0 < j < _K - 1:
+            cons.append(bb * iT2 * smid[j - 1])
+        rate = rate + _SIMPSON[j] * ca.sumsqr(tau * wt)
+    f = ca.Function("interval", [w0, w1, p], [ca.vertcat(*cons) if cons else ca.SX(0, 1), dt * rate, dt])
+    _INTERVAL[key] = f
+    return f
+
+
+def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, bool]) -> Any:
+    """The CasADi/Ipopt solver of the ruler's NLP for N intervals and n joints (built once, cached).
+
+    Parameters: the intervals' p_i (see :func:`_interval_function`) as a column-major
+    len(p_i) x N matrix, then T and the cost scale.
+    """
+    key = (N, n, rest0, rest1, has)
+    if key in _SOLVERS:
+        return _SOLVERS[key]
+    import casadi as ca
+
+    has_tau, has_acc, has_vel = has
+    F = _interval_function(n, has_tau, has_acc, has_vel).map(N, "serial")
+    k = _plen(n)
+    w = ca.MX.sym("w", N + 1)
+    P = ca.MX.sym("p", k * N + 2)
+    Pm = ca.reshape(P[: k * N], k, N)
+    T, jscale = P[k * N], P[k * N + 1]
+    G, R, D = F(w[:-1].T, w[1:].T, Pm)
+    g = ca.vertcat(ca.vec(G), ca.sum2(D))
+    per_lb, per_ub = [], []
+    for j in range(_K):
+        for present in (has_tau, has_acc):
+            if present:
+                per_lb.append(-np.ones(n))
+                per_ub.append(np.ones(n))
+        if has_vel and 0 < j < _K - 1:
+            per_lb.append([-np.inf])
+            per_ub.append([1.0])
+    per_lb = np.concatenate(per_lb) if per_lb else np.zeros(0)
+    per_ub = np.concatenate(per_ub) if per_ub else np.zeros(0)
+    lbg = np.concatenate([np.tile(per_lb, N), [1.0]])
+    ubg = np.concatenate([np.tile(per_ub, N), [1.0]])
+    nlp = {"x": w, "p": P, "f": ca.sum2(R) * T / jscale, "g": g}
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9,
+            "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": 500, "ipopt.mu_strategy": "adaptive",
+            "expand": True}
+    solver = ca.nlpsol("ruler", "ipopt", nlp, opts)
+    lbx = np.full(N + 1, _W_MIN)
+    lbx[0] = lbx[-1] = 0.0
+    entry = (solver, lbg, ubg, lbx)
+    _SOLVERS[key] = entry
+    return entry
+
+
+def _inv(lim: np.ndarray | None, n: int) -> np.ndarray:
+    return np.zeros(n) if lim is None else 1.0 / lim
+
+
+def dynamic_ruler(
+    arm: PlanarArm,
+    path: Any,
+    duration_s: float,
+    qd_max: Any = None,
+    qdd_max: Any = None,
+    tau_max: Any = None,
+    *,
+    torque_weight: Any = None,
+    intervals: int = DEFAULT_INTERVALS,
+    check_per_interval: int = 8,
+    tolerance: float = 1e-4,
+    max_attempts: int = 5,
+    max_refinements: int = 3,
+    timing: TimingResult | None = None,
+) -> RulerResult:
+    """The minimum of integral sum_j (w_j tau_j)^2 dt over rest-to-rest timings of a path (see the module).
+
+    Args:
+        arm: the arm (tau from its RNEA).
+        path: a :class:`JointPath`, a curve with ``__call__``/``derivative``, or (k, n) waypoints.
+        duration_s: T, s (> 0).
+        qd_max, qdd_max, tau_max: limits per joint (rad/s, rad/s^2, N·m), None for none.
+        torque_weight: w (n,) (default ones).
+        intervals: N, grid intervals of the NLP (before the curvature-weighted extra points).
+        check_per_interval: dense check samples per interval.
+        tolerance: accepted relative overshoot of any limit on the dense check.
+        max_attempts: largest number of NLP solves (refinements and back-offs included).
+        max_refinements: largest number of grid refinements.
+        timing: TOPP-RA's result for the same path and limits, when already computed.
+
+    Returns:
+        a :class:`RulerResult`; infeasible paths and solver failures are statuses, not exceptions.
+    """
+    jp = as_joint_path(path)
+    n = arm.n
+    if jp.dof != n:
+        raise ValueError(f"path has {jp.dof} joints but the arm has {n}")
+    T = float(duration_s)
+    if not (T > 0 and np.isfinite(T)):
+        raise ValueError(f"duration_s must be positive and finite, got {duration_s!r}")
+    vlim, alim, tlim = _limit(qd_max, n, "qd_max"), _limit(qdd_max, n, "qdd_max"), _limit(tau_max, n, "tau_max")
+    wt = np.ones(n) if torque_weight is None else np.broadcast_to(np.asarray(torque_weight, float), (n,)).copy()
+    limits = {"velocity": vlim, "acceleration": alim, "torque": tlim}
+    out = RulerResult(TimingStatus.FAILED, requested_duration_s=T)
+    if jp.length == 0:
+        return _hold_still(arm, jp, T, wt, tlim, out)
+    if tlim is not None:
+        reason = static_infeasibility(arm, jp, arc_length_grid(jp, 400, curvature_weight=False), tlim)
+        if reason:
+            out.status, out.reason = TimingStatus.INFEASIBLE, reason
+            return out
+
+    # ---- the time-optimal duration (TOPP-RA), and whether T is feasible
+    if timing is None and any(v is not None for v in limits.values()):
+        timing = toppra_trajectory(arm, jp, vlim, alim, tlim, samples=2)
+    out.toppra = timing
+    if timing is not None:
+        if timing.found:
+            out.min_duration_s = timing.duration_s
+            out.min_duration_verified = timing.ok
+            out.feasible_at_T = bool(timing.duration_s <= T)
+        elif timing.status is TimingStatus.INFEASIBLE:
+            out.status, out.reason = TimingStatus.INFEASIBLE, f"no timing keeps the limits: {timing.reason}"
+            return out
+        else:
+            out.reason = f"TOPP-RA {timing.status.value}: {timing.reason}; "
+    if timing is not None and timing.found and timing.duration_s >= T:
+        return _score_time_optimal(out, timing, wt, tolerance,
+                                   f"T = {T:g} s is shorter than the path's time-optimal duration "
+                                   f"{timing.duration_s:.4g} s: scored at that duration")
+
+    # ---- the energy-optimal timing at T
+    grid = arc_length_grid(jp, intervals, max_points=intervals)
+    if grid is None:
+        out.reason += "could not place an increasing grid on the path"
+        return out
+    span = jp.domain[1] - jp.domain[0]
+    tol_rest = 1e-9 * jp.length / span
+    rest0 = bool(np.linalg.norm(jp.derivative(jp.domain[0], 1)) > tol_rest)
+    rest1 = bool(np.linalg.norm(jp.derivative(jp.domain[1], 1)) > tol_rest)
+    w0 = _initial_guess(jp, grid, T, timing)
+    factors = {k: np.ones(n) for k, v in limits.items() if v is not None}
+    chk = None
+    t_start = time.perf_counter()
+    best: dict[str, Any] | None = None
+    for attempt in range(1, max_attempts + 1):
+        sol = _solve(arm, jp, grid, w0, T, wt, {k: (None if v is None else v * factors.get(k, 1.0))
+                                                 for k, v in limits.items()}, rest0, rest1)
+        out.solves, out.iterations = attempt, out.iterations + sol["iterations"]
+        out.ipopt_status = sol["status"]
+        if not sol["success"]:
+            if best is None:
+                out.solve_time_s = time.perf_counter() - t_start
+                if timing is not None and timing.found:
+                    return _score_time_optimal(out, timing, wt, tolerance,
+                                               f"Ipopt failed at T ({sol['status']}): scored at the "
+                                               f"time-optimal duration {timing.duration_s:.4g} s instead")
+                out.reason += f"Ipopt failed: {sol['status']}"
+                return out
+            break  # keep the previous (overshooting) answer
+        sd = sol["w"] / T * span
+        try:
+            chk = dense_check(arm, jp, grid, sd, check_per_interval, limits, tolerance)
+        except FloatingPointError as exc:
+            out.reason += str(exc)
+            return out
+        best = {"grid": grid, "sd": sd, "chk": chk, "sol": sol}
+        if not (chk.max_overshoot > tolerance) or attempt == max_attempts:
+            break
+        refined = refine_grid(grid, chk.bad_intervals)
+        if out.refinements < max_refinements:
+            x_old = sd**2
+            grid_new = refined
+            w0 = np.sqrt(np.interp(grid_new, grid, x_old)) * T / span
+            grid = grid_new
+            out.refinements += 1
+        else:
+            for k, jo in chk.joint_overshoot.items():
+                if jo is not None:
+                    broken = jo > tolerance
+                    factors[k][broken] *= (1.0 - 0.25 * tolerance) / (1.0 + jo[broken])
+            w0 = sol["w"]
+    out.solve_time_s = time.perf_counter() - t_start
+    assert best is not None
+    chk, sol = best["chk"], best["sol"]
+    out.gridpoints, out.sd, out.check = best["grid"], best["sd"], chk
+    out.nlp_cost = sol["f"]
+    out.globally_optimal = sol["lam_duration"] >= -1e-9 * max(1.0, abs(sol["f_scaled"]))
+    out.scored_on = "energy-optimal at T"
+    out.duration_s = float(chk.tg[-1])
+    out.cost, out.cost_unweighted = chk.cost(wt), chk.cost()
+    out.overshoot = dict(chk.overshoot)
+    out.trajectory = chk.trajectory()
+    out.verified = not (chk.max_overshoot > tolerance)
+    if out.feasible_at_T is None:
+        out.feasible_at_T = True if out.verified else None
+    if out.verified:
+        out.status = TimingStatus.OK
+    else:
+        worst = max((k for k in LIMIT_NAMES if np.isfinite(chk.overshoot[k])), key=lambda k: chk.overshoot[k])
+        out.status = TimingStatus.UNVERIFIED
+        out.reason += (f"the {worst} limit is exceeded by {100 * chk.max_overshoot:.3g}% between grid points "
+                       f"after {out.solves} solves ({out.refinements} refinements); tolerance {tolerance:g}")
+    return out
+
+
+def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: float, wt: np.ndarray,
+           limits: dict[str, np.ndarray | None], rest0: bool, rest1: bool) -> dict[str, Any]:
+    """One Ipopt solve of the ruler's NLP on a grid, from w0."""
+    n = arm.n
+    N = len(grid) - 1
+    co = path_coefficients(arm, jp, grid)
+    fr = np.arange(1, _K - 1) / (_K - 1)
+    inner = [path_coefficients(arm, jp, grid[:-1] + f * np.diff(grid)) for f in fr]
+    span = jp.domain[1] - jp.domain[0]
+    dsig = np.diff(grid) / span
+    jscale = max(float(T * np.mean(np.sum((wt * co["g"]) ** 2, axis=1))), 1e-12)
+    names = ("m", "c", "g", "d1", "d2")
+    blocks = ([np.hstack([co[k][:-1] for k in names])] + [np.hstack([c[k] for k in names]) for c in inner]
+              + [np.hstack([co[k][1:] for k in names])])
+    vlim = limits["velocity"]
+    iv = _inv(vlim, n)
+    smid = np.stack([np.max((c["d1"] * iv) ** 2, axis=1) for c in inner], axis=1)  # (N, _K - 2)
+    lims = np.concatenate([_inv(limits["torque"], n), _inv(limits["acceleration"], n), wt, [1.0 / T**2]])
+    Pm = np.hstack([dsig[:, None], *blocks, np.repeat(lims[None, :], N, axis=0), smid])  # (N, k)
+    p = np.concatenate([Pm.reshape(-1), [T, jscale]])  # column-major k x N = row-major N x k
+    has = tuple(limits[k] is not None for k in ("torque", "acceleration", "velocity"))
+    solver, lbg, ubg, lbx = _solver(N, n, rest0, rest1, has)
+    # the speed limit at the grid points bounds w = T sigma_dot: |q'_j| w / T <= qd_max_j
+    with np.errstate(divide="ignore"):
+        ubx = T / np.max(np.abs(co["d1"]) * iv, axis=1) if vlim is not None else np.full(N + 1, np.inf)
+    ubx = np.where(np.isfinite(ubx), ubx, np.inf)
+    if rest0:
+        ubx[0] = 0.0
+    if rest1:
+        ubx[-1] = 0.0
+    lo = lbx.copy()
+    lo[1:-1] = np.minimum(lo[1:-1], 0.5 * ubx[1:-1])
+    x0 = np.clip(w0, lo, ubx)
+    x0[1:-1] = np.clip(np.maximum(x0[1:-1], 10 * _W_MIN), None, ubx[1:-1])
+    res = solver(x0=x0, p=p, lbg=lbg, ubg=ubg, lbx=lo, ubx=ubx)
+    st = solver.stats()
+    status = str(st.get("return_status", ""))
+    success = bool(st.get("success", False)) or status == "Solved_To_Acceptable_Level"
+    w = np.asarray(res["x"], dtype=float).reshape(-1)
+    lam = float(np.asarray(res["lam_g"]).reshape(-1)[-1])
+    f_scaled = float(res["f"])
+    return {"w": np.maximum(w, 0.0), "success": success and bool(np.all(np.isfinite(w))), "status": status,
+            "iterations": int(st.get("iter_count", 0)), "f": f_scaled * jscale, "f_scaled": f_scaled,
+            "lam_duration": lam}
+
+
+def _initial_guess(jp: JointPath, grid: np.ndarray, T: float, timing: TimingResult | None) -> np.ndarray:
+    """w = T sigma_dot on the grid: the time-optimal timing slowed to T (feasible, see the module), else a
+    constant speed in arc length (ramped at the ends)."""
+    span = jp.domain[1] - jp.domain[0]
+    if timing is not None and timing.found and timing.sd is not None and timing.duration_s > 0:
+        x = np.interp(grid, timing.gridpoints, timing.sd**2)
+        return np.sqrt(x) / span * timing.duration_s
+    s = jp.arc_length(grid) / jp.length
+    speed = jp.speed(grid) * span / jp.length  # ds/dsigma per unit total length
+    v = 1.5 * np.minimum(1.0, 4 * np.minimum(s, 1 - s)) ** 0.5
+    return v / np.maximum(speed, 1e-9)
+
+
+def _score_time_optimal(out: RulerResult, timing: TimingResult, wt: np.ndarray, tolerance: float,
+                        why: str) -> RulerResult:
+    chk = timing.check
+    out.scored_on = "time-optimal (T < T_min)"
+    out.duration_s = float(chk.tg[-1])
+    out.cost, out.cost_unweighted = chk.cost(wt), chk.cost()
+    out.overshoot = dict(chk.overshoot)
+    out.trajectory = chk.trajectory()
+    out.gridpoints, out.sd, out.check = timing.gridpoints, timing.sd, chk
+    out.verified = timing.ok
+    out.status = timing.status
+    out.reason += why + ("" if timing.ok else f"; {timing.reason}")
+    return out
+
+
+def _hold_still(arm: PlanarArm, jp: JointPath, T: float, wt: np.ndarray, tlim: np.ndarray | None,
+                out: RulerResult) -> RulerResult:
+    """A zero-length path: the arm holds its configuration for T."""
+    q = jp(np.array([jp.domain[0], jp.domain[0]]))
+    z = np.zeros_like(q)
+    tau = arm.inverse_dynamics(q, z, z)
+    out.trajectory = Trajectory(times=np.array([0.0, T]), q=q, qd=z, qdd=z.copy(), tau=tau)
+    out.cost = float(T * np.sum((wt * tau[0]) ** 2))
+    out.cost_unweighted = float(T * np.sum(tau[0] ** 2))
+    out.duration_s, out.min_duration_s, out.min_duration_verified = T, 0.0, True
+    held = tlim is None or bool(np.all(np.abs(tau[0]) <= tlim * (1 + 1e-12)))
+    out.feasible_at_T = out.verified = held
+    out.status = TimingStatus.OK if held else TimingStatus.INFEASIBLE
+    out.reason = "zero-length path: the arm holds still" + ("" if held else " beyond its torque limit")
+    out.scored_on = "holding still"
+    return out
