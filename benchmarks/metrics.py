@@ -15,7 +15,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from dynamics.paths import JointPath
-from dynamics.timing import minimum_jerk_samples, toppra_trajectory
+from dynamics.ruler import RulerResult, dynamic_ruler
+from dynamics.timing import minimum_jerk_samples
 from planners.smoothing import fit_smooth_path, resample_polyline, smoothed_curve
 
 if TYPE_CHECKING:
@@ -34,21 +35,45 @@ METRICS: dict[str, tuple[str, str, str]] = {
                              "static objective of the executed path: the planner's or the evaluator's checked "
                              "B-spline fit (kept_raw: a C2 spline through the raw path)"),
     "dynamic_cost_N2m2s": ("float64", "(N·m)^2·s",
-                           "integral of tau^T tau dt, fixed-T minimum-jerk law along the executed path "
-                           "(trajectory planners: their own trajectory)"),
+                           "integral of tau^T tau dt under the dynamic ruler: the timing of the executed path "
+                           "that minimises integral ||W tau||^2 dt at the scenario's T (at min_duration_s "
+                           "when T is shorter) under every limit, verified densely (trajectory planners: "
+                           "their own trajectory, tau recomputed by the RNEA)"),
+    "dynamic_duration_s": ("float64", "s", "the duration dynamic_cost_N2m2s was scored at: T, or min_duration_s "
+                                           "when T < min_duration_s (trajectory planners: their own)"),
+    "feasible_at_T": ("boolean", "", "the executed path has a timing of duration T within every limit "
+                                     "(min_duration_s <= T)"),
+    "ruler_dynamic_cost_N2m2s": ("float64", "(N·m)^2·s",
+                                 "the dynamic ruler on the executed path (= dynamic_cost_N2m2s for path "
+                                 "planners; trajectory planners: their path re-timed, a cross-check)"),
+    "minjerk_dynamic_cost_N2m2s": ("float64", "(N·m)^2·s",
+                                   "integral of tau^T tau dt under the quintic minimum-jerk law of duration T "
+                                   "along the executed path: a law that ignores every limit, not a ruler "
+                                   "(nan for trajectory planners)"),
     "peak_static_torque_Nm": ("str", "N·m", "per joint, max |static torque| along the delivered path (JSON list)"),
-    "peak_dynamic_torque_Nm": ("str", "N·m", "per joint, max |tau| along the fixed-T trajectory (JSON list)"),
+    "peak_dynamic_torque_Nm": ("str", "N·m", "per joint, max |tau| along the ruler's trajectory (trajectory "
+                                             "planners: their own) (JSON list)"),
     "static_torque_margin": ("float64", "", "min over delivered path and joints of 1 - |tau_static_j| / tau_max_j"),
-    "dynamic_torque_margin": ("float64", "", "min over the fixed-T trajectory of 1 - |tau_j| / tau_max_j"),
-    "toppra_duration_s": ("float64", "s", "time-optimal (TOPP-RA) duration of the executed path under the "
-                                          "velocity, acceleration and torque limits (nan: infeasible)"),
+    "dynamic_torque_margin": ("float64", "", "min over the ruler's trajectory (trajectory planners: their own) of "
+                                             "1 - |tau_j| / tau_max_j"),
+    "min_duration_s": ("float64", "s", "time-optimal (TOPP-RA) duration of the executed path under the "
+                                       "velocity, acceleration and torque limits, checked densely (nan: "
+                                       "infeasible, see timing_reason); formerly toppra_duration_s"),
+    "timing_verified": ("boolean", "", "the ruler's timing and the TOPP-RA timing both keep every limit within "
+                                       "1e-4 relative on the dense RNEA check"),
+    "timing_reason": ("str", "", "why a timing figure is nan or unverified, or scored at min_duration_s "
+                                 "('' when all is well)"),
     "joint_path_length_rad": ("float64", "rad", "joint-space arc length of the delivered path"),
     "tip_path_length_m": ("float64", "m", "end-effector path length along the delivered path"),
-    "jerk_integral_rad2ps5": ("float64", "rad^2/s^5", "integral of ||dddq||^2 dt under the fixed-T law"),
+    "jerk_integral_rad2ps5": ("float64", "rad^2/s^5", "integral of ||dddq||^2 dt under the minimum-jerk law of "
+                                                      "duration T (trajectory planners: their own trajectory)"),
     "min_clearance_m": ("float64", "m", "smallest arm-obstacle distance along the delivered path (inf: no "
                                         "obstacles)"),
     "optimality_gap": ("float64", "", "static_cost / best known static cost for the problem - 1 (runner)"),
 }
+
+#: the metrics that hold a JSON list with one value per joint
+JOINT_METRICS: tuple[str, ...] = ("peak_static_torque_Nm", "peak_dynamic_torque_Nm")
 
 
 # ====================================================================== the evaluator
@@ -75,7 +100,8 @@ def evaluate(
         smooth: B-spline settings for plans their planner did not smooth (default
             :data:`EVAL_SMOOTH`).
         fixed_samples: samples of the fixed-T law.
-        toppra: compute ``toppra_duration_s`` (the slowest metric, ~0.2-0.6 s).
+        toppra: compute ``min_duration_s`` by TOPP-RA (with the ruler, the slowest metrics, ~0.3-1 s).
+            False: the ruler solves at T without it (``timing_verified`` is then False).
 
     Returns:
         a dict with exactly the keys of :data:`METRICS`, in that order. ``optimality_gap`` is
@@ -92,18 +118,24 @@ def evaluate(
       (``valid`` is ``problem.path_valid``, which also checks every chord).
     - the *raw path*: ``stats["raw_waypoints"]`` when the planner smoothed, else the delivered
       path. ``static_cost`` = ``problem.path_static_cost(raw path)`` (the planner's objective).
-    - the *executed path*: a trajectory planner's own trajectory; otherwise the planner's
-      B-spline, or the evaluator's own checked B-spline fit of the raw path
-      (:func:`planners.smoothing.fit_smooth_path` with ``smooth``); when no fit is valid
-      (kept_raw), a C2 cubic spline through the raw path resampled densely in arc length
-      (it follows the polyline, corners and all). ``static_cost_smoothed`` is its static cost,
-      ``dynamic_cost_N2m2s``, ``peak_dynamic_torque_Nm``, ``dynamic_torque_margin`` and
-      ``jerk_integral_rad2ps5`` come from the quintic minimum-jerk law of duration
-      ``problem.duration_s`` along it (:func:`dynamics.timing.minimum_jerk_samples`, analytic
-      jerk) or from the planner's trajectory (tau recomputed with ``arm.inverse_dynamics``,
-      jerk by finite differences of qdd), and ``toppra_duration_s`` from
-      :func:`dynamics.timing.toppra_trajectory` under the problem's velocity, acceleration and
-      torque limits (nan when infeasible).
+    - the *executed path*: a trajectory planner's own path (the quintic Hermite of its samples in
+      its own time, :meth:`dynamics.paths.JointPath.from_trajectory`, so its curvature is the
+      trajectory's); otherwise the planner's B-spline, or the evaluator's own checked B-spline fit
+      of the raw path (:func:`planners.smoothing.fit_smooth_path` with ``smooth``); when no fit is
+      valid (kept_raw), a C2 cubic spline through the raw path resampled densely in arc length (it
+      follows the polyline, corners and all). ``static_cost_smoothed`` is its static cost.
+    - the *timing*: the dynamic ruler (:func:`dynamics.ruler.dynamic_ruler`) on the executed path
+      under the problem's velocity, acceleration and torque limits, duration T and torque weights
+      gives ``ruler_dynamic_cost_N2m2s``, ``dynamic_duration_s``, ``feasible_at_T``,
+      ``min_duration_s`` (TOPP-RA), ``timing_verified`` and ``timing_reason``; for a path
+      planner also ``dynamic_cost_N2m2s``, ``peak_dynamic_torque_Nm`` and
+      ``dynamic_torque_margin`` (over the ruler's dense check samples). A trajectory planner is
+      scored on its own trajectory for those three (tau recomputed with ``arm.inverse_dynamics``)
+      and for ``dynamic_duration_s``.
+    - ``minjerk_dynamic_cost_N2m2s`` and ``jerk_integral_rad2ps5``: the quintic minimum-jerk law of
+      duration T in arc length along the executed path (:func:`dynamics.timing.minimum_jerk_samples`,
+      analytic jerk), a law that ignores the limits; a trajectory planner's jerk is its own (finite
+      differences of qdd).
 
     Integrals over time use the trapezoid rule on the samples.
     """
@@ -142,11 +174,14 @@ def evaluate(
         tau = arm.inverse_dynamics(q, qd, qdd)
         jerk = np.gradient(qdd, t, axis=0) if len(t) > 2 else np.zeros_like(qdd)
         out["static_cost_smoothed"] = out["static_cost"]
-        _dynamic_metrics(out, problem, t, tau, jerk)
+        _dynamic_metrics(out, problem, t, tau)
+        if len(t) > 1:
+            out["dynamic_duration_s"] = float(t[-1] - t[0])
+            out["jerk_integral_rad2ps5"] = float(np.trapezoid(np.sum(jerk * jerk, axis=1), t))
         if len(t) > 1 and np.linalg.norm(q[-1] - q[0]) + out["joint_path_length_rad"] > 0:
-            m = max(50, min(2000, int(np.ceil(out["joint_path_length_rad"] / step)) + 1))
+            # the trajectory's own path, parameterised by its time (quintic Hermite of its samples)
             try:
-                exec_path = JointPath.from_waypoints(resample_polyline(q, m), "cubic")
+                exec_path = JointPath.from_trajectory(t, q, qd, qdd)
             except ValueError:
                 exec_path = None
     else:
@@ -161,12 +196,33 @@ def evaluate(
         except ValueError:
             pass  # a cusp: the fixed-T law is undefined, leave nan
         else:
-            _dynamic_metrics(out, problem, t, arm.inverse_dynamics(q, qd, qdd), qddd)
+            tau = arm.inverse_dynamics(q, qd, qdd)
+            out["minjerk_dynamic_cost_N2m2s"] = float(np.trapezoid(np.sum(tau * tau, axis=1), t))
+            out["jerk_integral_rad2ps5"] = float(np.trapezoid(np.sum(qddd * qddd, axis=1), t))
 
-    if toppra and exec_path is not None and exec_path.length > 0:
-        res = toppra_trajectory(arm, exec_path, problem.qd_max, problem.qdd_max, problem.tau_max, samples=2)
-        out["toppra_duration_s"] = res.duration_s if res.ok else float("nan")
+    if exec_path is None or exec_path.length == 0:
+        out["timing_reason"] = "no motion to time"
+        return out
+    res = ruler(problem, exec_path, time_optimal=toppra)
+    out["ruler_dynamic_cost_N2m2s"] = res.cost_unweighted if res.found else float("nan")
+    out["min_duration_s"] = res.min_duration_s
+    out["feasible_at_T"] = bool(res.feasible_at_T)
+    out["timing_verified"] = bool(res.verified and res.min_duration_verified)
+    out["timing_reason"] = _one_line(res.reason) if res.reason else (
+        "" if out["timing_verified"] else "TOPP-RA not run (toppra=False)" if not toppra else "")
+    if traj is None and res.found:
+        out["dynamic_cost_N2m2s"] = res.cost_unweighted
+        out["dynamic_duration_s"] = res.duration_s
+        tr = res.trajectory
+        _dynamic_metrics(out, problem, tr.times, tr.tau, cost=False)
     return out
+
+
+def ruler(problem: Problem, path: JointPath, time_optimal: bool = True) -> RulerResult:
+    """The dynamic ruler (:func:`dynamics.ruler.dynamic_ruler`) on a path under the problem's limits,
+    duration and torque weights."""
+    return dynamic_ruler(problem.arm, path, problem.duration_s, problem.qd_max, problem.qdd_max,
+                         problem.tau_max, torque_weight=problem.torque_weight, time_optimal=time_optimal)
 
 
 def densify(waypoints: np.ndarray, step: float) -> np.ndarray:
@@ -203,13 +259,17 @@ def executed_path(problem: Problem, plan: Plan, raw: np.ndarray, smooth: dict[st
 
 
 def _dynamic_metrics(out: dict[str, Any], problem: Problem, t: np.ndarray, tau: np.ndarray,
-                     jerk: np.ndarray) -> None:
+                     cost: bool = True) -> None:
     if len(t) < 2:
         return
-    out["dynamic_cost_N2m2s"] = float(np.trapezoid(np.sum(tau * tau, axis=1), t))
+    if cost:
+        out["dynamic_cost_N2m2s"] = float(np.trapezoid(np.sum(tau * tau, axis=1), t))
     out["peak_dynamic_torque_Nm"] = _json_list(np.abs(tau).max(axis=0))
     out["dynamic_torque_margin"] = float(np.min(1.0 - np.abs(tau) / problem.tau_max))
-    out["jerk_integral_rad2ps5"] = float(np.trapezoid(np.sum(jerk * jerk, axis=1), t))
+
+
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
 
 
 def _unique_times(t: np.ndarray, *arrays: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -226,8 +286,10 @@ def _empty(n: int) -> dict[str, Any]:
     for name, (dtype, _, _) in METRICS.items():
         if dtype == "boolean":
             out[name] = False
-        elif dtype == "str":
+        elif name in JOINT_METRICS:
             out[name] = json.dumps([None] * n)
+        elif dtype == "str":
+            out[name] = ""
         else:
             out[name] = float("nan")
     return out

@@ -117,7 +117,7 @@ PROGRESS_COLUMNS: dict[str, Column] = {
 # quantities whose median and 95 % CI the summary gives (over successful runs)
 SUMMARY_QUANTITIES: tuple[str, ...] = tuple(
     q for q in ("time_s", "peak_rss_MB", "static_cost", "static_cost_smoothed", "dynamic_cost_N2m2s",
-                "toppra_duration_s")
+                "min_duration_s")
     if q in RUNS_COLUMNS
 )
 
@@ -140,6 +140,9 @@ def _summary_columns() -> dict[str, Column]:
         cols[f"{q}_median"] = Column("float64", unit, f"median of {q} over successful runs")
         cols[f"{q}_ci_lo"] = Column("float64", unit, f"95 % CI of the median of {q}, low (order statistic)")
         cols[f"{q}_ci_hi"] = Column("float64", unit, f"95 % CI of the median of {q}, high (order statistic)")
+    cols["feasible_at_T_share"] = Column("float64", "", "share of successful runs whose executed path has a "
+                                                        "timing of duration T within every limit (feasible_at_T)")
+    cols["timing_verified_share"] = Column("float64", "", "share of successful runs with timing_verified")
     unit = RUNS_COLUMNS["static_cost"].unit if "static_cost" in RUNS_COLUMNS else ""
     cols.update({
         "best_static_cost": Column("float64", unit, "lowest static_cost of any successful run of any planner "

@@ -281,6 +281,7 @@ def dynamic_ruler(
     max_attempts: int = 5,
     max_refinements: int = 3,
     timing: TimingResult | None = None,
+    time_optimal: bool = True,
 ) -> RulerResult:
     """The minimum of integral sum_j (w_j tau_j)^2 dt over rest-to-rest timings of a path (see the module).
 
@@ -296,6 +297,9 @@ def dynamic_ruler(
         max_attempts: largest number of NLP solves (refinements and back-offs included).
         max_refinements: largest number of grid refinements.
         timing: TOPP-RA's result for the same path and limits, when already computed.
+        time_optimal: run TOPP-RA for T_min (when ``timing`` is None). False: solve at T from a
+            constant-speed guess, without T_min (``feasible_at_T`` then only says whether that
+            solve kept the limits).
 
     Returns:
         a :class:`RulerResult`; infeasible paths and solver failures are statuses, not exceptions.
@@ -320,7 +324,7 @@ def dynamic_ruler(
             return out
 
     # ---- the time-optimal duration (TOPP-RA), and whether T is feasible
-    if timing is None and any(v is not None for v in limits.values()):
+    if timing is None and time_optimal and any(v is not None for v in limits.values()):
         timing = toppra_trajectory(arm, jp, vlim, alim, tlim, samples=2)
     out.toppra = timing
     if timing is not None:

@@ -113,7 +113,7 @@ def _check_performance_tab(browser, port, runs):
     planners = _values(browser, "#performance-planners input[type=checkbox]")
     assert sorted(planners) == sorted(set(runs["label"]))
     attributes = _values(browser, "#performance-attribute option")
-    for a in ("time", "solved", "status", "static cost", "dynamic cost", "toppra duration", "path length"):
+    for a in ("time", "solved", "status", "static cost", "dynamic cost", "min duration", "path length"):
         assert a in attributes, attributes
     imgs = browser.find_elements(By.CSS_SELECTOR, "#performance-plot img, #performance-plot svg")
     assert imgs and int(imgs[0].get_attribute("naturalWidth") or 0) > 100

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from benchmarks.metrics import METRICS, evaluate
+from benchmarks.metrics import JOINT_METRICS, METRICS, evaluate
 from benchmarks.scenarios import load_scenario
 from dynamics import PlanarArm, Trajectory
 from planners.base import Budget, Plan, PlanStatus, get_planner
@@ -48,8 +48,10 @@ def test_keys_are_exactly_metrics_and_types():
     out = evaluate(one_link(), line_plan())
     assert list(out) == list(METRICS)
     for name, (dtype, _, _) in METRICS.items():
-        if dtype == "str":
+        if name in JOINT_METRICS:
             assert len(json.loads(out[name])) == 1
+        elif dtype == "str":
+            assert isinstance(out[name], str)
         elif dtype == "boolean":
             assert isinstance(out[name], bool)
         else:
@@ -103,23 +105,30 @@ def test_constant_velocity_rotation_dynamic_cost_closed_form():
     assert out["dynamic_torque_margin"] == pytest.approx(1 - k / 100.0, rel=1e-6)
     assert out["jerk_integral_rad2ps5"] == pytest.approx(0.0, abs=1e-12)
     # the time-optimal duration of the same path under |qd| <= 2, |qdd| <= 8 (torque far from binding)
-    assert out["toppra_duration_s"] == pytest.approx((B - A) / 2.0 + 2.0 / 8.0, rel=3e-3)
+    assert out["min_duration_s"] == pytest.approx((B - A) / 2.0 + 2.0 / 8.0, rel=3e-3)
+    assert out["dynamic_duration_s"] == pytest.approx(T, rel=1e-12)  # its own trajectory's
 
 
 def test_fixed_T_law_dynamic_cost_and_jerk_closed_form_without_gravity():
     """No gravity: tau = I qdd with q = A + (B - A) sigma(t/T), so integral tau^2 dt =
-    I^2 (B - A)^2 / T^3 * integral sigma''^2 = 120/7, jerk integral = (B - A)^2 / T^5 * 720."""
+    I^2 (B - A)^2 / T^3 * integral sigma''^2 = 120/7, jerk integral = (B - A)^2 / T^5 * 720.
+    (The minimum-jerk law ignores the limits: here T = 1.3 s is shorter than the time-optimal
+    duration under |qd| <= 2, |qdd| <= 8, so the ruler scores the path at that duration.)"""
     T = 1.3
     pb = one_link(gravity=0.0, duration_s=T)
     out = evaluate(pb, line_plan(k=5))
     d, inert = B - A, inertia()
     assert out["static_cost"] == 0.0
-    assert out["dynamic_cost_N2m2s"] == pytest.approx(inert**2 * d**2 * 120 / 7 / T**3, rel=1e-5)
+    assert out["minjerk_dynamic_cost_N2m2s"] == pytest.approx(inert**2 * d**2 * 120 / 7 / T**3, rel=1e-5)
     # trapezoid rule on 801 samples: error h^2/12 [f'] = 7200 / 800^2 of 720, 1.6e-5 relative
     assert out["jerk_integral_rad2ps5"] == pytest.approx(d**2 * 720 / T**5, rel=3e-5)
-    peak = inert * d / T**2 * 10 / np.sqrt(3)  # max sigma'' = 10/sqrt(3) at r = (3 - sqrt 3)/6
-    assert json.loads(out["peak_dynamic_torque_Nm"])[0] == pytest.approx(peak, rel=1e-5)
-    assert out["toppra_duration_s"] == pytest.approx(d / 2.0 + 2.0 / 8.0, rel=3e-3)
+    t_min = d / 2.0 + 2.0 / 8.0  # trapezoidal speed profile: 2 rad/s cruise, 8 rad/s^2 ramps
+    assert out["min_duration_s"] == pytest.approx(t_min, rel=3e-3)
+    assert out["feasible_at_T"] is False and out["dynamic_duration_s"] == out["min_duration_s"]
+    # the time-optimal timing without gravity: tau = I qdd = +-8 I on the ramps (0.25 s each), 0 between
+    assert out["dynamic_cost_N2m2s"] == pytest.approx(2 * 0.25 * (8 * inert) ** 2, rel=3e-3)
+    assert json.loads(out["peak_dynamic_torque_Nm"])[0] == pytest.approx(8 * inert, rel=1e-3)
+    assert out["timing_verified"] is True and "shorter" in out["timing_reason"]
 
 
 def test_fixed_T_law_dynamic_cost_with_gravity_matches_quadrature():
@@ -135,7 +144,13 @@ def test_fixed_T_law_dynamic_cost_with_gravity_matches_quadrature():
         return inert * qdd + k * np.cos(q)
 
     exact = quad(lambda t: tau(t) ** 2, 0, T, epsabs=1e-12, epsrel=1e-12)[0]
-    assert out["dynamic_cost_N2m2s"] == pytest.approx(exact, rel=1e-5)
+    assert out["minjerk_dynamic_cost_N2m2s"] == pytest.approx(exact, rel=1e-5)
+    # the minimum-jerk law is cheaper only because it breaks the speed limit (peak 15 d / (8 T) > 2
+    # rad/s); the ruler's timing at the same T keeps it
+    assert 15 * d / (8 * T) > 2.0 * 1.2
+    assert out["feasible_at_T"] is True and out["timing_verified"] is True
+    assert out["dynamic_duration_s"] == pytest.approx(T, rel=1e-9)
+    assert exact < out["dynamic_cost_N2m2s"] < 1.5 * exact
 
 
 def test_path_through_an_obstacle_is_invalid():
@@ -151,12 +166,14 @@ def test_path_through_an_obstacle_is_invalid():
     assert out2["min_clearance_m"] == pytest.approx(np.hypot(0.3, 0.0) - 0.05, rel=1e-6)
 
 
-def test_statically_infeasible_path_is_invalid_and_toppra_nan():
+def test_statically_infeasible_path_is_invalid_and_timing_nan_with_a_reason():
     pb = load_scenario("heavy-lift")
     out = evaluate(pb, Plan(PlanStatus.EXACT, "line", np.stack([pb.start, pb.goal])))
     assert out["valid"] is False
     assert out["static_torque_margin"] < 0
-    assert np.isnan(out["toppra_duration_s"])
+    assert np.isnan(out["min_duration_s"]) and np.isnan(out["dynamic_cost_N2m2s"])
+    assert out["feasible_at_T"] is False and out["timing_verified"] is False
+    assert "N·m" in out["timing_reason"]
 
 
 def test_smoothed_plan_is_scored_on_raw_and_smoothed_paths():

@@ -75,7 +75,7 @@ def test_database_holds_our_values(parsed, run_dir):
     planners = {n for (n,) in con.execute("SELECT name FROM plannerConfigs")}
     assert planners == set(runs["label"])
     q = """SELECT e.name, p.name, r.seed, r.time, r.solved, r.status, r.static_cost, r.dynamic_cost,
-                  r.toppra_duration, r.path_length, r.clearance, r.correct_solution
+                  r.min_duration, r.path_length, r.clearance, r.correct_solution
            FROM runs r JOIN experiments e ON r.experimentid = e.id
            JOIN plannerConfigs p ON r.plannerid = p.id"""
     db = {(e, p, s): rest for e, p, s, *rest in con.execute(q).fetchall()}
@@ -90,7 +90,7 @@ def test_database_holds_our_values(parsed, run_dir):
         assert enum[status] == r.status
         assert static == pytest.approx(r.static_cost, rel=1e-12)
         assert dyn == pytest.approx(r.dynamic_cost_N2m2s, rel=1e-12)
-        assert topp == pytest.approx(r.toppra_duration_s, rel=1e-12)
+        assert topp == pytest.approx(r.min_duration_s, rel=1e-12)
         assert length == pytest.approx(r.joint_path_length_rad, rel=1e-12)
         assert clear is None and np.isinf(r.min_clearance_m)  # no obstacles: inf -> NULL
         assert correct == int(bool(r.valid))

@@ -85,7 +85,7 @@ def test_progress_curves_follow_progress_csv(data):
 
 
 def test_plans_from_paths_and_their_trajectory_match_the_evaluator(data):
-    """The figures' trajectory is the evaluator's fixed-T law: same peak torques as runs.csv."""
+    """The figures' trajectory is the evaluator's dynamic ruler: same duration and peak torques as runs.csv."""
     reps = run_plots.representative_runs(data, ("two-link", "payload_kg=2"))
     assert set(reps) == set(data.runs["label"])
     for label, i in reps.items():
@@ -97,7 +97,7 @@ def test_plans_from_paths_and_their_trajectory_match_the_evaluator(data):
         assert problem.arm.payload == pytest.approx(2.0)
         np.testing.assert_allclose(plan.waypoints[0], problem.start, atol=1e-12)
         traj = arm_plots.plan_trajectory(problem, plan, samples=801)
-        assert traj.times[0] == 0 and traj.times[-1] == pytest.approx(problem.duration_s)
+        assert traj.times[0] == 0 and traj.times[-1] == pytest.approx(row["dynamic_duration_s"], rel=1e-9)
         np.testing.assert_allclose(traj.qd[[0, -1]], 0, atol=1e-9)
         peak = np.abs(traj.tau).max(axis=0)
         np.testing.assert_allclose(peak, json.loads(row["peak_dynamic_torque_Nm"]), rtol=1e-9)

@@ -14,7 +14,7 @@ progress curves of anytime planners, regressions across versions. This command
 4. stops the child cleanly on Ctrl-C (terminate, then kill after a grace period).
 
 In Planner Arena each scenario x sweep point is a "motion planning problem", each planner
-label a planner, and the metrics (static cost, dynamic cost, toppra duration, path length,
+label a planner, and the metrics (static cost, dynamic cost, min duration, path length,
 expansions, ...) are the benchmark attributes; anytime planners appear in its Progress tab.
 """
 

@@ -1,8 +1,9 @@
 """Pictures of the arm: its world, a problem, plans as strobes, joint angles and torques over time.
 
-Timing of a plan for the pictures: its own trajectory if it has one, else the fixed-duration law
-(:func:`dynamics.timing.fixed_duration_trajectory`, duration ``problem.duration_s``) along its
-smoothed path, as the evaluator does (:func:`plan_trajectory`).
+Timing of a plan for the pictures: its own trajectory if it has one, else the dynamic ruler's timing
+of its executed path (:func:`benchmarks.metrics.ruler`: the cheapest timing at ``problem.duration_s``
+within every limit, or the time-optimal one when T is too short), as the evaluator scores it
+(:func:`plan_trajectory`); the fixed-duration minimum-jerk law only when the ruler finds no timing.
 """
 
 from __future__ import annotations
@@ -117,7 +118,7 @@ def plan_trajectory(problem: Problem, plan: Plan, samples: int = 201) -> Traject
     Args:
         problem: the plan's problem (arm, duration T).
         plan: a solved plan (waypoints or a trajectory).
-        samples: samples of the fixed-duration law.
+        samples: samples of the fixed-duration law (used only when the ruler finds no timing).
 
     Returns:
         :class:`Trajectory`: times s, q rad, qd, qdd, tau N·m.
@@ -134,7 +135,15 @@ def plan_trajectory(problem: Problem, plan: Plan, samples: int = 201) -> Traject
         q = np.repeat(wp[:1], samples, axis=0)
         z = np.zeros_like(q)
         return Trajectory(t, q, z, z.copy(), problem.arm.inverse_dynamics(q, z, z))
-    return fixed_duration_trajectory(problem.arm, plan_path_curve(problem, plan), problem.duration_s, samples)
+    from benchmarks.metrics import ruler
+    from dynamics.paths import JointPath
+
+    path = plan_path_curve(problem, plan)
+    if isinstance(path, JointPath):
+        res = ruler(problem, path)
+        if res.found and res.trajectory is not None:
+            return res.trajectory
+    return fixed_duration_trajectory(problem.arm, path, problem.duration_s, samples)
 
 
 def sample_trajectory(traj: Trajectory, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

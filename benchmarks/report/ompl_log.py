@@ -16,7 +16,7 @@ experiment per log file, so a run becomes one log per *experiment*:
   ``approximate solution BOOLEAN``, ``correct solution BOOLEAN`` (the evaluator's ``valid``),
   ``status ENUM`` (liftbench's statuses, :data:`STATUS_ENUM`), ``seed``, ``memory REAL`` (MB),
   ``cpu time REAL``, the evaluator's metrics (``static cost``, ``dynamic cost``, ``path length``,
-  ``toppra duration``, ... :data:`METRIC_PROPERTIES`) and the planner's figures
+  ``min duration``, ... :data:`METRIC_PROPERTIES`) and the planner's figures
   (``expanded nodes``, ``lattice nodes``, ``iterations``, ...);
 - progress properties ``time REAL`` and ``best cost REAL`` for the runs of anytime planners, from
   ``progress.csv`` sampled the way OMPL's benchmark samples progress: at regular times, here
@@ -70,7 +70,12 @@ METRIC_PROPERTIES: dict[str, tuple[str, str]] = {
     "static_cost": ("static cost", "REAL"),
     "static_cost_smoothed": ("static cost smoothed", "REAL"),
     "dynamic_cost_N2m2s": ("dynamic cost", "REAL"),
-    "toppra_duration_s": ("toppra duration", "REAL"),
+    "dynamic_duration_s": ("dynamic duration", "REAL"),
+    "feasible_at_T": ("feasible at T", "BOOLEAN"),
+    "ruler_dynamic_cost_N2m2s": ("ruler dynamic cost", "REAL"),
+    "minjerk_dynamic_cost_N2m2s": ("minimum-jerk dynamic cost", "REAL"),
+    "min_duration_s": ("min duration", "REAL"),
+    "timing_verified": ("timing verified", "BOOLEAN"),
     "joint_path_length_rad": ("path length", "REAL"),
     "tip_path_length_m": ("tip path length", "REAL"),
     "jerk_integral_rad2ps5": ("jerk integral", "REAL"),

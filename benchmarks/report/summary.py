@@ -222,6 +222,9 @@ def summary_table(runs: pd.DataFrame) -> pd.DataFrame:
         for q in SUMMARY_QUANTITIES:
             m = median_ci(gok[q].astype("float64").to_numpy())
             row[f"{q}_median"], row[f"{q}_ci_lo"], row[f"{q}_ci_hi"] = m.median, m.lo, m.hi
+        for flag in ("feasible_at_T", "timing_verified"):
+            vals = gok[flag].astype("boolean") if flag in gok else pd.Series([], dtype="boolean")
+            row[f"{flag}_share"] = float(vals.fillna(False).mean()) if len(vals) else math.nan
         gaps_best = _gap(gok["static_cost"], pd.Series(best, index=gok.index))
         gaps_lat = _gap(gok["static_cost"], pd.Series(lattice, index=gok.index))
         row["best_static_cost"] = best
@@ -296,8 +299,8 @@ def _table_rows(rows: pd.DataFrame, wide: bool) -> tuple[list[str], list[list[st
     headers = ["planner", "success", "time_s median [95% CI]", "static_cost median [95% CI]"]
     if wide:
         headers = ["planner", "runs", "success rate [95% CI]", "time_s median [95% CI]",
-                   "static_cost median [95% CI]", "static_cost_smoothed", "dynamic_cost_N2m2s", "toppra_duration_s",
-                   "peak_rss_MB"]
+                   "static_cost median [95% CI]", "static_cost_smoothed", "dynamic_cost_N2m2s", "min_duration_s",
+                   "feasible_at_T", "peak_rss_MB"]
     headers += ["gap_to_best", "gap_to_lattice_optimum"]
     body = []
     for _, r in rows.iterrows():
@@ -306,7 +309,8 @@ def _table_rows(rows: pd.DataFrame, wide: bool) -> tuple[list[str], list[list[st
                     f"{100 * r['success_rate_ci_hi']:.0f}]") if r["runs"] else "–"
             cells = [_row_label(r), str(r["runs"]), rate, _ci(r, "time_s"), _ci(r, "static_cost")]
             cells += [_g(r.get(f"{q}_median")) for q in ("static_cost_smoothed", "dynamic_cost_N2m2s",
-                                                          "toppra_duration_s", "peak_rss_MB")]
+                                                          "min_duration_s")]
+            cells += [_pct(r.get("feasible_at_T_share"), signed=False), _g(r.get("peak_rss_MB_median"))]
         else:
             cells = [_row_label(r), f"{r['successes']}/{r['runs']}", _ci(r, "time_s"), _ci(r, "static_cost")]
         cells += [_pct(r["gap_to_best"]), _pct(r["gap_to_lattice_optimum"])]
