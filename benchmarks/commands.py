@@ -110,8 +110,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
             evaluate = None
         if evaluate is not None and plan.solved:
             m = evaluate(problem, plan)
-            keys = [k for k in ("static_cost", "dynamic_cost_N2m2s", "min_duration_s", "feasible_at_T", "valid")
-                    if k in m]
+            keys = [k for k in ("static_cost", "dynamic_cost_N2m2s", "dynamic_duration_s", "min_duration_s",
+                                "feasible_at_T", "valid") if k in m]
             print("  evaluated: " + "   ".join(f"{k} {_fmt(m[k])}" for k in keys))
     if args.plot and plan.solved:
         from benchmarks.report.arm_plots import plot_plan_strobe

@@ -144,8 +144,12 @@ def test_plan_cli_plot_and_animate(tmp_path):
     )
     assert "wrote strobe.png" in proc.stdout and "wrote lift.gif" in proc.stdout
     assert _png_size(tmp_path / "strobe.png")[0] > 300
+    # the animation plays the evaluator's timing in real time: the ruler's, of the duration it printed
+    # (the scenario's T, or the path's time-optimal duration when T is shorter)
+    shown = float(proc.stdout.split("dynamic_duration_s ")[1].split()[0])
+    assert shown >= load_scenario("two-link").duration_s * (1 - 1e-3)
     with Image.open(tmp_path / "lift.gif") as im:
-        assert im.n_frames == frame_count(load_scenario("two-link").duration_s, 15, 90)
+        assert im.n_frames == frame_count(shown, 15, 90)
 
 
 def test_show_plot_still_works(tmp_path):

@@ -73,7 +73,7 @@ METRIC_PROPERTIES: dict[str, tuple[str, str]] = {
     "dynamic_duration_s": ("dynamic duration", "REAL"),
     "feasible_at_T": ("feasible at T", "BOOLEAN"),
     "ruler_dynamic_cost_N2m2s": ("ruler dynamic cost", "REAL"),
-    "minjerk_dynamic_cost_N2m2s": ("minimum-jerk dynamic cost", "REAL"),
+    "minjerk_dynamic_cost_N2m2s": ("minjerk dynamic cost", "REAL"),
     "min_duration_s": ("min duration", "REAL"),
     "timing_verified": ("timing verified", "BOOLEAN"),
     "joint_path_length_rad": ("path length", "REAL"),

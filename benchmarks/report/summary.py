@@ -258,8 +258,10 @@ def _ci(row: pd.Series, q: str) -> str:
     return s
 
 
-def _pct(x: Any) -> str:
-    return "–" if x is None or x is pd.NA or (isinstance(x, float) and math.isnan(x)) else f"{100 * float(x):+.1f}%"
+def _pct(x: Any, signed: bool = True) -> str:
+    if x is None or x is pd.NA or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    return f"{100 * float(x):+.1f}%" if signed else f"{100 * float(x):.0f}%"
 
 
 def sweep_text(sweep: str) -> str:
