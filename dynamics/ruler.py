@@ -19,10 +19,11 @@ c = RNEA(q, q', q'') - g (toppra's torque constraint uses the same three calls).
 **Discretisation.** N intervals of the grid (:func:`dynamics.timing.arc_length_grid`: even in joint
 arc length, denser where the path bends); b is linear and a constant on each interval (so
 b_{i+1} - b_i = 2 a_i (sigma_{i+1} - sigma_i)), which is exactly toppra's constant-acceleration law
-(:func:`dynamics.timing.dense_check` samples both the same way). Every limit is imposed at both
-one-sided ends of every interval (speed: at the grid points), the interval's duration is the exact
-dt_i = 2 dsigma_i / (sqrt(b_i) + sqrt(b_{i+1})), and the cost is the trapezoid of the two end values
-over dt_i. Rest to rest: b = 0 at an end where q' != 0; where the path's own parameter stops
+(:func:`dynamics.timing.dense_check` samples both the same way). Every limit is imposed exactly
+at five points of every interval (both one-sided ends included), the interval's duration is the
+exact dt_i = 2 dsigma_i / (sqrt(b_i) + sqrt(b_{i+1})), and the cost is Simpson's rule in time on
+the interval (the path speed is linear in time there, so the time nodes' sigma is known in closed
+form; m, c, g there come from their quartic interpolant through the five points). Rest to rest: b = 0 at an end where q' != 0; where the path's own parameter stops
 (q' = 0, e.g. a trajectory planner's path parameterised by its time), qd = 0 already and b is free.
 
 **Formulation, and why not a convex solver.** In (a, b) every constraint is linear and the cost is
@@ -101,6 +102,8 @@ class RulerResult:
         min_duration_verified: TOPP-RA's result kept every limit densely (status ok).
         verified: the scored timing keeps every limit densely within the tolerance.
         overshoot: limit name -> max |x_j| / x_max_j - 1 over the dense samples of the scored timing.
+        dwell_s: time the energy-optimal timing rests at the start and at the end, s (when holding
+            still there is the cheapest way to spend time: e.g. a hanging arm holds for free).
         scored_on: ``"energy-optimal at T"`` or ``"time-optimal (T < T_min)"`` ("" when none).
         globally_optimal: the NLP's answer is the global optimum (see the module docstring); None
             when no NLP was solved.
@@ -124,6 +127,7 @@ class RulerResult:
     overshoot: dict[str, float] = field(default_factory=dict)
     scored_on: str = ""
     globally_optimal: bool | None = None
+    dwell_s: tuple[float, float] = (0.0, 0.0)
     nlp_cost: float = float("nan")
     ipopt_status: str = ""
     iterations: int = 0
@@ -166,7 +170,7 @@ _SOLVERS: dict[tuple, Any] = {}
 _INTERVAL: dict[tuple, Any] = {}
 #: points of every interval where the limits are imposed, at fractions r / (_K - 1) in sigma
 _K = 5
-#: composite Simpson weights on those points (sum 1)
+#: composite Simpson weights on _K equally spaced points (sum 1)
 _SIMPSON = np.array([1.0, 4.0, 2.0, 4.0, 1.0]) / 12.0
 
 
@@ -201,7 +205,7 @@ def _interval_function(n: int, has_tau: bool, has_acc: bool, has_vel: bool) -> A
     b0, b1 = w0**2, w1**2
     a = (b1 - b0) / (2 * dsig)
     dt = 2 * dsig / (w0 + w1)
-    cons, rate = [], 0
+    cons = []
     for j, (m, c, g, d1, d2) in enumerate(pts):
         bb = b0 + (b1 - b0) * (j / (_K - 1))
         tau = (m * a + c * bb) * iT2 + g
@@ -211,7 +215,17 @@ def _interval_function(n: int, has_tau: bool, has_acc: bool, has_vel: bool) -> A
             cons.append((d1 * a + d2 * bb) * iT2 * ia)
         if has_vel and 0 < j < _K - 1:
             cons.append(bb * iT2 * smid[j - 1])
-        rate = rate + _SIMPSON[j] * ca.sumsqr(tau * wt)
+    # the cost by Simpson's rule in time: with a constant, the path speed is linear in time, so the
+    # point at time fraction theta is at sigma fraction f = theta (2 w0 + theta (w1 - w0)) / (w0 + w1);
+    # m, c, g there from their quartic interpolant through the _K fixed points
+    nodes = np.arange(_K) / (_K - 1)
+    rate = 0
+    for th, weight in zip(nodes, _SIMPSON, strict=True):
+        fr = th * (2 * w0 + th * (w1 - w0)) / (w0 + w1)
+        basis = [np.prod([(fr - nodes[r]) / (nodes[j] - nodes[r]) for r in range(_K) if r != j]) for j in range(_K)]
+        mi, ci, gi = (sum(basis[j] * pts[j][r] for j in range(_K)) for r in range(3))
+        tau = (mi * a + ci * (b0 + (b1 - b0) * fr)) * iT2 + gi
+        rate = rate + weight * ca.sumsqr(tau * wt)
     f = ca.Function("interval", [w0, w1, p], [ca.vertcat(*cons) if cons else ca.SX(0, 1), dt * rate, dt])
     _INTERVAL[key] = f
     return f
@@ -231,12 +245,13 @@ def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, boo
     has_tau, has_acc, has_vel = has
     F = _interval_function(n, has_tau, has_acc, has_vel).map(N, "serial")
     k = _plen(n)
-    w = ca.MX.sym("w", N + 1)
-    P = ca.MX.sym("p", k * N + 2)
+    x = ca.MX.sym("x", N + 3)  # w (N + 1), then the dwell times at the start and the end over T
+    w, dwell = x[: N + 1], x[N + 1:]
+    P = ca.MX.sym("p", k * N + 4)
     Pm = ca.reshape(P[: k * N], k, N)
-    T, jscale = P[k * N], P[k * N + 1]
+    T, jscale, hold0, hold1 = P[k * N], P[k * N + 1], P[k * N + 2], P[k * N + 3]
     G, R, D = F(w[:-1].T, w[1:].T, Pm)
-    g = ca.vertcat(ca.vec(G), ca.sum2(D))
+    g = ca.vertcat(ca.vec(G), ca.sum2(D) + dwell[0] + dwell[1])
     per_lb, per_ub = [], []
     for j in range(_K):
         for present in (has_tau, has_acc):
@@ -250,13 +265,14 @@ def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, boo
     per_ub = np.concatenate(per_ub) if per_ub else np.zeros(0)
     lbg = np.concatenate([np.tile(per_lb, N), [1.0]])
     ubg = np.concatenate([np.tile(per_ub, N), [1.0]])
-    nlp = {"x": w, "p": P, "f": ca.sum2(R) * T / jscale, "g": g}
+    nlp = {"x": x, "p": P, "f": (ca.sum2(R) + dwell[0] * hold0 + dwell[1] * hold1) * T / jscale, "g": g}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9,
             "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": 500, "ipopt.mu_strategy": "adaptive",
             "expand": True}
     solver = ca.nlpsol("ruler", "ipopt", nlp, opts)
-    lbx = np.full(N + 1, _W_MIN)
-    lbx[0] = lbx[-1] = 0.0
+    lbx = np.full(N + 3, _W_MIN)
+    lbx[0] = lbx[N] = 0.0
+    lbx[N + 1:] = 0.0
     entry = (solver, lbg, ubg, lbx)
     _SOLVERS[key] = entry
     return entry
@@ -384,7 +400,7 @@ def dynamic_ruler(
         if out.refinements < max_refinements:
             x_old = sd**2
             grid_new = refined
-            w0 = np.sqrt(np.interp(grid_new, grid, x_old)) * T / span
+            w0 = np.concatenate([np.sqrt(np.interp(grid_new, grid, x_old)) * T / span, sol["dwell_s"] / T])
             grid = grid_new
             out.refinements += 1
         else:
@@ -392,7 +408,7 @@ def dynamic_ruler(
                 if jo is not None:
                     broken = jo > tolerance
                     factors[k][broken] *= (1.0 - 0.25 * tolerance) / (1.0 + jo[broken])
-            w0 = sol["w"]
+            w0 = sol["x"]
     out.solve_time_s = time.perf_counter() - t_start
     assert best is not None
     chk, sol = best["chk"], best["sol"]
@@ -400,10 +416,15 @@ def dynamic_ruler(
     out.nlp_cost = sol["f"]
     out.globally_optimal = sol["lam_duration"] >= -1e-9 * max(1.0, abs(sol["f_scaled"]))
     out.scored_on = "energy-optimal at T"
-    out.duration_s = float(chk.tg[-1])
-    out.cost, out.cost_unweighted = chk.cost(wt), chk.cost()
+    d0, d1 = (float(x) for x in sol["dwell_s"])
+    out.dwell_s = (d0, d1)
+    out.duration_s = float(chk.tg[-1]) + d0 + d1
+    tr = chk.trajectory()
+    hold = arm.inverse_dynamics(tr.q[[0, -1]], 0 * tr.q[[0, -1]], 0 * tr.q[[0, -1]])
+    out.cost = chk.cost(wt) + d0 * float(np.sum((wt * hold[0]) ** 2)) + d1 * float(np.sum((wt * hold[1]) ** 2))
+    out.cost_unweighted = chk.cost() + d0 * float(np.sum(hold[0] ** 2)) + d1 * float(np.sum(hold[1] ** 2))
     out.overshoot = dict(chk.overshoot)
-    out.trajectory = chk.trajectory()
+    out.trajectory = _dwell_trajectory(tr, hold, d0, d1)
     out.verified = not (chk.max_overshoot > tolerance)
     if out.feasible_at_T is None:
         out.feasible_at_T = True if out.verified else None
@@ -436,7 +457,8 @@ def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: f
     smid = np.stack([np.max((c["d1"] * iv) ** 2, axis=1) for c in inner], axis=1)  # (N, _K - 2)
     lims = np.concatenate([_inv(limits["torque"], n), _inv(limits["acceleration"], n), wt, [1.0 / T**2]])
     Pm = np.hstack([dsig[:, None], *blocks, np.repeat(lims[None, :], N, axis=0), smid])  # (N, k)
-    p = np.concatenate([Pm.reshape(-1), [T, jscale]])  # column-major k x N = row-major N x k
+    hold = np.sum((wt * co["g"][[0, -1]]) ** 2, axis=1)  # holding still at either end, per second
+    p = np.concatenate([Pm.reshape(-1), [T, jscale], hold])  # column-major k x N = row-major N x k
     has = tuple(limits[k] is not None for k in ("torque", "acceleration", "velocity"))
     solver, lbg, ubg, lbx = _solver(N, n, rest0, rest1, has)
     # the speed limit at the grid points bounds w = T sigma_dot: |q'_j| w / T <= qd_max_j
@@ -447,20 +469,39 @@ def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: f
         ubx[0] = 0.0
     if rest1:
         ubx[-1] = 0.0
+    ubx = np.concatenate([ubx, [np.inf, np.inf]])
     lo = lbx.copy()
-    lo[1:-1] = np.minimum(lo[1:-1], 0.5 * ubx[1:-1])
-    x0 = np.clip(w0, lo, ubx)
-    x0[1:-1] = np.clip(np.maximum(x0[1:-1], 10 * _W_MIN), None, ubx[1:-1])
+    lo[1:N] = np.minimum(lo[1:N], 0.5 * ubx[1:N])
+    w0 = np.asarray(w0, dtype=float)
+    d0 = np.zeros(2) if len(w0) == N + 1 else w0[N + 1:]
+    x0 = np.clip(np.concatenate([w0[: N + 1], d0]), lo, ubx)
+    x0[1:N] = np.clip(np.maximum(x0[1:N], 10 * _W_MIN), None, ubx[1:N])
     res = solver(x0=x0, p=p, lbg=lbg, ubg=ubg, lbx=lo, ubx=ubx)
     st = solver.stats()
     status = str(st.get("return_status", ""))
     success = bool(st.get("success", False)) or status == "Solved_To_Acceptable_Level"
-    w = np.asarray(res["x"], dtype=float).reshape(-1)
+    xs = np.asarray(res["x"], dtype=float).reshape(-1)
+    w, dwell = xs[: N + 1], np.maximum(xs[N + 1:], 0.0) * T
     lam = float(np.asarray(res["lam_g"]).reshape(-1)[-1])
     f_scaled = float(res["f"])
-    return {"w": np.maximum(w, 0.0), "success": success and bool(np.all(np.isfinite(w))), "status": status,
+    return {"w": np.maximum(w, 0.0), "dwell_s": dwell, "x": xs, "success": success and bool(np.all(np.isfinite(w))), "status": status,
             "iterations": int(st.get("iter_count", 0)), "f": f_scaled * jscale, "f_scaled": f_scaled,
             "lam_duration": lam}
+
+
+def _dwell_trajectory(tr: Trajectory, hold: np.ndarray, d0: float, d1: float, eps: float = 1e-9) -> Trajectory:
+    """The motion's samples with the rest at its start (d0 s) and its end (d1 s) added as samples
+    (holding torques ``hold`` (2, n), N·m)."""
+    z = np.zeros((1, tr.q.shape[1]))
+    parts = []
+    if d0 > eps:
+        parts.append((np.array([0.0]), tr.q[:1], z, z, hold[:1]))
+    t = tr.times + (d0 if d0 > eps else 0.0)
+    parts.append((t, tr.q, tr.qd, tr.qdd, tr.tau))
+    if d1 > eps:
+        parts.append((np.array([t[-1] + d1]), tr.q[-1:], z, z, hold[1:]))
+    cat = [np.concatenate([p[i] for p in parts]) for i in range(5)]
+    return Trajectory(times=cat[0], q=cat[1], qd=cat[2], qdd=cat[3], tau=cat[4])
 
 
 def _initial_guess(jp: JointPath, grid: np.ndarray, T: float, timing: TimingResult | None) -> np.ndarray:
