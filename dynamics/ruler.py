@@ -23,14 +23,19 @@ b_{i+1} - b_i = 2 a_i (sigma_{i+1} - sigma_i)), which is exactly toppra's consta
 at five points of every interval (both one-sided ends included), the interval's duration is the
 exact dt_i = 2 dsigma_i / (sqrt(b_i) + sqrt(b_{i+1})), and the cost is Simpson's rule in time on
 the interval (the path speed is linear in time there, so the time nodes' sigma is known in closed
-form; m, c, g there come from their quartic interpolant through the five points). Rest to rest: b = 0 at an end where q' != 0; where the path's own parameter stops
+form; m, c, g there come from their quartic interpolant through the five points).
+Rest to rest: b = 0 at an end where q' != 0; where the path's own parameter stops
 (q' = 0, e.g. a trajectory planner's path parameterised by its time), qd = 0 already and b is free.
+Two more variables are the times the arm rests at the start and at the end (cost: the holding
+torques' squares times the rest), because resting is often the cheapest way to spend the time T
+(a hanging arm holds for free), and a grid in sigma alone can only approximate a stop to first order.
 
 **Formulation, and why not a convex solver.** In (a, b) every constraint is linear and the cost is
 convex (each term is a square over the concave sqrt(b_i) + sqrt(b_{i+1})), and so is the duration
 sum(dt_i) <= T: the problem with "<= T" is convex (Verscheure's). But the scenario asks for the
 duration T itself, and for a gravity-loaded arm the cheapest timing is often faster than T (holding
-a load costs torque every second), so "= T" is needed and is not a convex constraint. The ruler
+a load costs torque every second), so "= T" (with the rests) is needed and is not a convex
+constraint. The ruler
 therefore solves the equality-constrained problem with CasADi + Ipopt, in the variables
 w_i = T sqrt(b_i) (the path speed scaled by T; smooth where sqrt(b) is not), from the feasible
 initial guess of the time-optimal timing slowed down to T (tau then moves linearly from the
@@ -268,7 +273,7 @@ def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, boo
     nlp = {"x": x, "p": P, "f": (ca.sum2(R) + dwell[0] * hold0 + dwell[1] * hold1) * T / jscale, "g": g}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9,
             "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": 500, "ipopt.mu_strategy": "adaptive",
-            "expand": True}
+            "ipopt.constr_viol_tol": 1e-10, "ipopt.bound_relax_factor": 0.0, "expand": True}
     solver = ca.nlpsol("ruler", "ipopt", nlp, opts)
     lbx = np.full(N + 3, _W_MIN)
     lbx[0] = lbx[N] = 0.0
@@ -484,7 +489,8 @@ def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: f
     w, dwell = xs[: N + 1], np.maximum(xs[N + 1:], 0.0) * T
     lam = float(np.asarray(res["lam_g"]).reshape(-1)[-1])
     f_scaled = float(res["f"])
-    return {"w": np.maximum(w, 0.0), "dwell_s": dwell, "x": xs, "success": success and bool(np.all(np.isfinite(w))), "status": status,
+    return {"w": np.maximum(w, 0.0), "dwell_s": dwell, "x": xs, "success": success and bool(np.all(np.isfinite(w))),
+            "status": status,
             "iterations": int(st.get("iter_count", 0)), "f": f_scaled * jscale, "f_scaled": f_scaled,
             "lam_duration": lam}
 

@@ -70,7 +70,7 @@ def test_one_link_without_gravity_or_limits_is_the_cubic():
     assert res.cost == pytest.approx(12 * inertia() ** 2 * d**2 / T**3, rel=5e-3)
 
 
-def collocation_1d(T: float, vmax: float, amax: float, taumax: float, N: int = 1500) -> float:
+def collocation_1d(T: float, vmax: float, amax: float, taumax: float, N: int = 600) -> float:
     """An independent transcription in time of the one-link problem (CasADi + Ipopt, written here):
     piecewise-constant joint acceleration u_k on N equal time steps, q and v integrated exactly,
     tau = I u + k cos q limited at every knot and step midpoint, cost by Simpson on each step."""
@@ -156,7 +156,7 @@ def test_ruler_trajectory_keeps_every_limit_densely_by_pinocchio():
     assert np.max(np.abs(c.qdd) / pb.qdd_max) <= 1 + TOL
     # the samples are a trajectory: qd is the time derivative of q (finer samples in between)
     jp = JointPath(curve)
-    t = np.linspace(0, T, 20001)
+    t = np.linspace(0, c.tg[-1], 20001)  # the motion (the rests at the ends are at rest)
     i = np.clip(np.searchsorted(c.tg, t, side="right") - 1, 0, len(c.tg) - 2)
     x = res.sd**2
     a = (x[1:] - x[:-1]) / (2 * np.diff(res.gridpoints))
