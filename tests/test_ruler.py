@@ -277,3 +277,30 @@ def test_toppra_backs_off_only_the_broken_limit():
     assert f.min() < 1.0
     # only the joints whose torque limit was exceeded are backed off, each by its own overshoot
     assert np.all(f > 0.9)
+
+
+# ---------------------------------------------------------------- the report's audit
+
+
+def test_timing_audit_counts_hand_built_rows():
+    import pandas as pd
+
+    from benchmarks.report.timing_audit import timing_audit
+
+    nan = float("nan")
+    runs = pd.DataFrame({
+        "run_id": ["a", "b", "c", "d", "e"],
+        "status": ["exact", "exact", "approximate", "failed", "exact"],
+        "dynamic_cost_N2m2s": [1.0, nan, nan, nan, 2.0],
+        "dynamic_duration_s": [1.0, nan, nan, nan, 2.0],
+        "timing_reason": ["", "", "joint 1 needs 500 N·m", "", ""],
+        "static_torque_margin": [0.1, 0.2, 0.1, nan, 0.1],
+        "dynamic_torque_margin": [0.1, nan, nan, nan, -2e-4],
+        "timing_verified": pd.array([True, False, False, False, True], dtype="boolean"),
+        "feasible_at_T": pd.array([True, False, False, False, False], dtype="boolean"),
+    })
+    audit = timing_audit(runs)
+    assert audit["delivered"] == 4  # the failed run is not a delivered plan
+    assert audit["nan_without_reason"] == 1 and audit["examples"]["nan_without_reason"] == ["b"]
+    assert audit["exact_over_limit"] == 1 and audit["examples"]["exact_over_limit"] == ["e"]
+    assert audit["unverified"] == 2 and audit["infeasible_at_T"] == 3

@@ -4,7 +4,7 @@ One function per section, each ``(quick: bool) -> list[dict]`` returning rows th
 carry at least ``section`` and ``case``; :data:`SECTIONS` maps a section name to
 "module:function", imported on demand so a section whose module or dependency is
 missing is reported, not fatal. ``what == "all"`` runs every section in order (grid,
-dynamics, collocation, rrt, toppra, suite). After the sections, :func:`perf_targets` adds
+dynamics, collocation, rrt, toppra, ruler, suite). After the sections, :func:`perf_targets` adds
 one row per target of the issue (section ``targets``: measured ratio, target, met or not)
 for the sections that ran. Rows go to the CSV file ``args.out`` (columns: the union of the
 rows' keys) and, with ``--json``, to stdout; each section prints its own table
@@ -39,6 +39,7 @@ SECTIONS: dict[str, str] = {
     "collocation": "benchmarks.perf.collocation:perf_collocation",
     "rrt": "benchmarks.perf.rrt:perf_rrt",
     "toppra": "benchmarks.perf.toppra:perf_toppra",
+    "ruler": "benchmarks.perf.ruler:perf_ruler",
     "suite": "benchmarks.perf.suite:perf_suite",
 }
 
@@ -49,6 +50,7 @@ FORMATTERS: dict[str, str] = {
     "collocation": "benchmarks.perf.collocation:format_collocation",
     "rrt": "benchmarks.perf.rrt:format_rrt",
     "toppra": "benchmarks.perf.toppra:format_toppra",
+    "ruler": "benchmarks.perf.ruler:format_ruler",
     "suite": "benchmarks.perf.suite:_format_suite",
     "targets": "benchmarks.perf.targets:format_targets",
 }

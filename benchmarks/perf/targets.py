@@ -73,6 +73,16 @@ def perf_targets(rows: list[dict]) -> list[dict]:
             add("rrt", f"RRT* torque / path-length iterations/s ({config}, {how})", r.get("ratio_vs_length"), ">=",
                 0.5, f"{_fmt(r.get('iterations_per_s'))} it/s, {_fmt(r.get('calls_per_iteration'))} cost calls/it")
 
+    ruler_rows = [r for r in rows if r.get("section") == "ruler" and r.get("time_s") is not None]
+    if ruler_rows:
+        slow = max(ruler_rows, key=lambda r: r["nlp_time_s"])
+        add("ruler", "ruler NLP + dense check time per path, worst shipped path (s)", slow["nlp_time_s"], "<=", 0.3,
+            f"{slow['case']}; whole call incl. TOPP-RA {_fmt(slow['time_s'])} s")
+        errs = [r for r in ruler_rows if r.get("error") is not None and math.isfinite(r["error"])]
+        worst_e = max(errs, key=lambda r: r["error"]) if errs else {}
+        add("ruler", "ruler cost error vs a 4x finer grid, worst shipped path", worst_e.get("error"), "<=", 0.005,
+            worst_e.get("case", ""))
+        add("ruler", "ruler timings unverified (count)", sum(1 for r in ruler_rows if not r.get("verified")), "<=", 0.0)
     s = _find(rows, section="suite") or {}
     add("suite", f"default suite wall time, --jobs {SUITE_JOBS} (s)",
         s.get("wall_time_s") if s.get("status") == "ok" else None, "<=", 300.0,

@@ -438,6 +438,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     """``liftbench report DIR [--plots] [--format F] [--ompl-log FILE]``."""
     run = load_run(args.dir)
     print(format_summary(run))
+    from benchmarks.report.timing_audit import format_timing_audit, timing_audit
+
+    print("\n" + format_timing_audit(timing_audit(run.runs)))
     path = write_summary_md(run.dir, run)
     print(f"\nwrote {path}")
     status = 0
