@@ -385,10 +385,18 @@ def dynamic_ruler(
         if not sol["success"]:
             if best is None:
                 out.solve_time_s = time.perf_counter() - t_start
+                if timing is None and any(v is not None for v in limits.values()):
+                    # no T_min yet (time_optimal=False): T may be too short; find out now
+                    timing = toppra_trajectory(arm, jp, vlim, alim, tlim, samples=2)
+                    out.toppra = timing
+                    if timing.found:
+                        out.min_duration_s, out.min_duration_verified = timing.duration_s, timing.ok
+                        out.feasible_at_T = bool(timing.duration_s <= T)
                 if timing is not None and timing.found:
-                    return _score_time_optimal(out, timing, wt, tolerance,
-                                               f"Ipopt failed at T ({sol['status']}): scored at the "
-                                               f"time-optimal duration {timing.duration_s:.4g} s instead")
+                    why = (f"T = {T:g} s is shorter than the path's time-optimal duration {timing.duration_s:.4g} s"
+                           if timing.duration_s >= T else f"Ipopt failed at T ({sol['status']})")
+                    return _score_time_optimal(out, timing, wt, tolerance, why + ": scored at the time-optimal "
+                                               "duration instead")
                 out.reason += f"Ipopt failed: {sol['status']}"
                 return out
             break  # keep the previous (overshooting) answer
