@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("dir_b", metavar="DIR_B", help="run directory compared against the baseline")
     s.add_argument("--metric", metavar="M,...",
                    help="comma-separated runs.csv metrics (default static_cost,static_cost_smoothed,"
-                        "dynamic_cost_N2m2s,toppra_duration_s)")
+                        "dynamic_cost_N2m2s,min_duration_s)")
     s.add_argument("--out", action="append", metavar="FILE", help="also write FILE (.csv or .md), repeatable")
     s.add_argument("--fail-on-worse", action="store_true", help="exit code 1 when anything got worse")
     s.add_argument("--alpha", type=float, default=0.05, help="significance level (default 0.05)")
@@ -93,7 +93,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("perf", help="speed against reference implementations, as ratios")
     s.add_argument("what", nargs="?", default="all",
-                   choices=["grid", "dynamics", "collocation", "rrt", "toppra", "families", "suite", "all"])
+                   choices=["grid", "dynamics", "collocation", "rrt", "toppra", "ruler", "families", "suite",
+                            "all"])
     s.add_argument("--json", action="store_true", help="print the figures as JSON")
     s.add_argument("--quick", action="store_true", help="small sizes only (for tests)")
     s.add_argument("--out", metavar="FILE",

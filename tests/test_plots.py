@@ -85,7 +85,7 @@ def test_progress_curves_follow_progress_csv(data):
 
 
 def test_plans_from_paths_and_their_trajectory_match_the_evaluator(data):
-    """The figures' trajectory is the evaluator's fixed-T law: same peak torques as runs.csv."""
+    """The figures' trajectory is the evaluator's dynamic ruler: same duration and peak torques as runs.csv."""
     reps = run_plots.representative_runs(data, ("two-link", "payload_kg=2"))
     assert set(reps) == set(data.runs["label"])
     for label, i in reps.items():
@@ -97,7 +97,7 @@ def test_plans_from_paths_and_their_trajectory_match_the_evaluator(data):
         assert problem.arm.payload == pytest.approx(2.0)
         np.testing.assert_allclose(plan.waypoints[0], problem.start, atol=1e-12)
         traj = arm_plots.plan_trajectory(problem, plan, samples=801)
-        assert traj.times[0] == 0 and traj.times[-1] == pytest.approx(problem.duration_s)
+        assert traj.times[0] == 0 and traj.times[-1] == pytest.approx(row["dynamic_duration_s"], rel=1e-9)
         np.testing.assert_allclose(traj.qd[[0, -1]], 0, atol=1e-9)
         peak = np.abs(traj.tau).max(axis=0)
         np.testing.assert_allclose(peak, json.loads(row["peak_dynamic_torque_Nm"]), rtol=1e-9)
@@ -144,8 +144,12 @@ def test_plan_cli_plot_and_animate(tmp_path):
     )
     assert "wrote strobe.png" in proc.stdout and "wrote lift.gif" in proc.stdout
     assert _png_size(tmp_path / "strobe.png")[0] > 300
+    # the animation plays the evaluator's timing in real time: the ruler's, of the duration it printed
+    # (the scenario's T, or the path's time-optimal duration when T is shorter)
+    shown = float(proc.stdout.split("dynamic_duration_s ")[1].split()[0])
+    assert shown >= load_scenario("two-link").duration_s * (1 - 1e-3)
     with Image.open(tmp_path / "lift.gif") as im:
-        assert im.n_frames == frame_count(load_scenario("two-link").duration_s, 15, 90)
+        assert im.n_frames == frame_count(shown, 15, 90)
 
 
 def test_show_plot_still_works(tmp_path):

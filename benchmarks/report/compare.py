@@ -54,14 +54,16 @@ from benchmarks.errors import LiftbenchError
 from benchmarks.report.summary import RunData, _md_table, _text_table, success_mask, sweep_text
 from benchmarks.tables import RUNS_COLUMNS, Column, read_table, write_table
 
-DEFAULT_METRICS: tuple[str, ...] = ("static_cost", "static_cost_smoothed", "dynamic_cost_N2m2s", "toppra_duration_s")
+DEFAULT_METRICS: tuple[str, ...] = ("static_cost", "static_cost_smoothed", "dynamic_cost_N2m2s", "min_duration_s")
+# columns renamed since: new name -> the name older run directories have
+RENAMED = {"min_duration_s": "toppra_duration_s"}
 EXACT_LIMIT = 10_000  # m * n up to which the Mann-Whitney null distribution is computed exactly
 # samples that match value for value within this relative tolerance are the same: a change in the last
 # bits (another summation order in the evaluator) is numerical noise, not a planner that changed
 RTOL = 1e-9
 
 LOWER_IS_BETTER = frozenset({
-    "static_cost", "static_cost_smoothed", "dynamic_cost_N2m2s", "toppra_duration_s", "joint_path_length_rad",
+    "static_cost", "static_cost_smoothed", "dynamic_cost_N2m2s", "min_duration_s", "joint_path_length_rad",
     "tip_path_length_m", "jerk_integral_rad2ps5", "optimality_gap", "time_s", "cpu_s", "peak_rss_MB",
     "eval_time_s", "planner_cost", "build_time_s", "search_time_s", "solve_time_s",
 })
@@ -346,7 +348,16 @@ def _runs_of(run: RunData | Path | str, metrics: tuple[str, ...]) -> tuple[Path,
     d = Path(run)
     if not (d / "runs.csv").exists():
         raise LiftbenchError(f"{d}: not a run directory (no runs.csv)")
-    return d, read_table(d / "runs.csv", RUNS_COLUMNS, only=(*KEY_COLUMNS, *metrics))
+    with open(d / "runs.csv") as fh:
+        header = fh.readline().strip().split(",")
+    old = {new: was for new, was in RENAMED.items() if new in metrics and new not in header and was in header}
+    if not old:
+        return d, read_table(d / "runs.csv", RUNS_COLUMNS, only=(*KEY_COLUMNS, *metrics))
+    cols = dict(RUNS_COLUMNS)
+    for new, was in old.items():
+        cols[was] = RUNS_COLUMNS[new]
+    df = read_table(d / "runs.csv", cols, only=(*KEY_COLUMNS, *(old.get(m, m) for m in metrics)))
+    return d, df.rename(columns={was: new for new, was in old.items()})
 
 
 def compare_runs(a: RunData | Path | str, b: RunData | Path | str, metrics: tuple[str, ...] = DEFAULT_METRICS,

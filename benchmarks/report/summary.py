@@ -229,6 +229,9 @@ def summary_table(runs: pd.DataFrame, optima: pd.DataFrame | None = None) -> pd.
         for q in SUMMARY_QUANTITIES:
             m = median_ci(gok[q].astype("float64").to_numpy())
             row[f"{q}_median"], row[f"{q}_ci_lo"], row[f"{q}_ci_hi"] = m.median, m.lo, m.hi
+        for flag in ("feasible_at_T", "timing_verified"):
+            vals = gok[flag].astype("boolean") if flag in gok else pd.Series([], dtype="boolean")
+            row[f"{flag}_share"] = float(vals.fillna(False).mean()) if len(vals) else math.nan
         gaps_best = _gap(gok["static_cost"], pd.Series(best, index=gok.index))
         gaps_lat = _gap(gok["static_cost"], pd.Series(lattice, index=gok.index))
         row["best_static_cost"] = best
@@ -300,8 +303,10 @@ def _no_ci_note(rows: pd.DataFrame, quantities: tuple[str, ...]) -> str:
             f"{min_successes_for_ci()} successes (or at least 2, all equal); fewer here")
 
 
-def _pct(x: Any) -> str:
-    return "–" if x is None or x is pd.NA or (isinstance(x, float) and math.isnan(x)) else f"{100 * float(x):+.1f}%"
+def _pct(x: Any, signed: bool = True) -> str:
+    if x is None or x is pd.NA or (isinstance(x, float) and math.isnan(x)):
+        return "–"
+    return f"{100 * float(x):+.1f}%" if signed else f"{100 * float(x):.0f}%"
 
 
 def sweep_text(sweep: str) -> str:
@@ -345,7 +350,8 @@ def _table_rows(rows: pd.DataFrame, wide: bool) -> tuple[list[str], list[list[st
     if wide:
         headers = ["planner", "runs", "success rate [95% CI]", *(_head(q, rows) for q in CI_QUANTITIES),
                    *(_head(q, rows, "median").replace(" [95% CI]", "")
-                     for q in ("static_cost_smoothed", "dynamic_cost_N2m2s", "toppra_duration_s", "peak_rss_MB"))]
+                     for q in ("static_cost_smoothed", "dynamic_cost_N2m2s", "min_duration_s")),
+                   "feasible_at_T [% of runs]", _head("peak_rss_MB", rows, "median").replace(" [95% CI]", "")]
     headers += ["gap_to_continuous_optimum [%]", "gap_to_best [%]", "gap_to_lattice_optimum [%]"]
     body = []
     for _, r in rows.iterrows():
@@ -354,7 +360,8 @@ def _table_rows(rows: pd.DataFrame, wide: bool) -> tuple[list[str], list[list[st
                     f"{100 * r['success_rate_ci_hi']:.0f}]") if r["runs"] else "–"
             cells = [_row_label(r), str(r["runs"]), rate, _ci(r, "time_s"), _ci(r, "static_cost")]
             cells += [_g(r.get(f"{q}_median")) for q in ("static_cost_smoothed", "dynamic_cost_N2m2s",
-                                                          "toppra_duration_s", "peak_rss_MB")]
+                                                          "min_duration_s")]
+            cells += [_pct(r.get("feasible_at_T_share"), signed=False), _g(r.get("peak_rss_MB_median"))]
         else:
             cells = [_row_label(r), f"{r['successes']}/{r['runs']}", _ci(r, "time_s"), _ci(r, "static_cost")]
         cells += [_pct(r.get("gap_to_continuous_optimum")), _pct(r["gap_to_best"]),
@@ -500,6 +507,9 @@ def cmd_report(args: argparse.Namespace) -> int:
     """``liftbench report DIR [--plots] [--format F] [--ompl-log FILE]``."""
     run = load_run(args.dir)
     print(format_summary(run))
+    from benchmarks.report.timing_audit import format_timing_audit, timing_audit
+
+    print("\n" + format_timing_audit(timing_audit(run.runs)))
     path = write_summary_md(run.dir, run)
     print(f"\nwrote {path}")
     from benchmarks.report.families import family_tables, format_family_summary, has_families, write_family_report
