@@ -60,7 +60,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "velocity_max_radps": Field("list", positive=True, doc="joint speed limits, rad/s (n), optional"),
         "acceleration_max_radps2": Field("list", positive=True,
                                          doc="joint acceleration limits, rad/s^2 (n), optional"),
-        "motion_resolution_deg": Field("float", positive=True, doc="validity check step along motions, deg (def. 1)"),
+        "motion_resolution_deg": Field("float", positive=True, doc="sampling step of dense motion measurements, deg "
+                                       "(def. 1; validity is certified, not sampled)"),
     },
     "task": {
         "start_deg": Field("list", True, doc="start configuration, deg (n)"),
