@@ -152,6 +152,14 @@ def test_unknown_obstacle_falls_back_to_problem(thesis):
     rng = np.random.default_rng(3)
     q = rng.uniform(problem.q_min, problem.q_max, (200, problem.n))
     assert np.array_equal(np.array([k.state_ok(tuple(x)) for x in q]), problem.is_valid(q))
+    # its motions go through the same certified check, run in Python with the obstacle's own distance:
+    # the same verdicts as the compiled check with the box itself
+    qa, qb = q[:30], q[:30] + rng.normal(size=(30, problem.n)) * 0.2
+    box = thesis.replace(obstacles=(Box((0.2, -0.2), (0.3, 0.6)),))
+    assert not problem.validity_data().compiled and box.validity_data().compiled
+    np.testing.assert_array_equal(problem.motion_verdicts(qa, qb)[0], box.motion_verdicts(qa, qb)[0])
+    assert np.array_equal([k.motion_ok(tuple(a) + tuple(b)) for a, b in zip(qa, qb, strict=True)],
+                          box.motion_valid(qa, qb))
 
 
 # ---------------------------------------------------------------- solving
