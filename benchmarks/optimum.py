@@ -23,8 +23,9 @@ within 0.05 % of an independent L-BFGS optimiser on two-link and thesis-lift), o
 when the polish is off or does not converge monotonically. Fast marching's values converge
 erratically (thesis-lift, order 2: 5537, 5435, 5375, 5377 at 6, 3, 2, 1.5 deg, with or without
 the torque masks, so the point source, not the masks, limits them) and stay as a cross-check.
-Whatever the extrapolation does, every verified path is an upper bound: when the best one lies
-below the band, the bar is widened to reach it.
+Whatever the extrapolation does, every verified path is an upper bound: an estimate above the
+best one is replaced by it (shelf: both families fail to converge monotonically), and when it
+lies below the band the bar is widened to reach it.
 
 :func:`estimate_optimum` does one problem; :func:`run_optima` all problems of a run
 (``optima.csv``, columns :data:`benchmarks.tables.OPTIMA_COLUMNS`), once each.
@@ -193,6 +194,10 @@ def estimate_optimum(problem: Problem, resolutions_deg: tuple[float, ...] = DEFA
     for src, c in known_paths or []:
         if math.isfinite(c) and c < best[0]:
             best = (float(c), src, None)
+    if math.isfinite(best[0]) and best[0] < est:
+        # above an upper bound: the extrapolation is wrong; the verified path is the better estimate
+        notes.append(f"estimate {est:.6g} above the verified path {best[0]:.6g}: the path's cost is used")
+        est = best[0]
     if math.isfinite(best[0]) and best[0] < est - bar:
         notes.append(f"bar widened to the verified path {best[0]:.6g} below the band")
         bar = est - best[0]
