@@ -350,3 +350,21 @@ def test_optimum_estimate_holds_the_independent_optimum(name):
     assert abs(e.estimate - ref) <= e.error_bar + 0.01  # the reference is given to 0.01
     assert e.error_bar_rel < 0.005
     assert e.best_path_cost >= ref - 0.01  # a verified path never beats the optimum
+
+
+def test_cli_optimum_json_and_figure(tmp_path, capsys):
+    import json
+
+    from benchmarks.cli import main
+
+    fig = tmp_path / "fig.png"
+    code = main(["optimum", "two-link", "--json", "--no-polish", "--resolutions", "12,6,3",
+                 "--plot", str(fig), "--plot-resolutions", "15,10"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and fig.stat().st_size > 1000
+    assert out["method"] == "fast_marching" and len(out["fmm_values"]) == 3
+    assert set(out["figure"]["series"]) == {"dijkstra full", "dijkstra extended", "fast_marching"}
+    # the figure's lattice values are the planners' own (exact cost of their paths)
+    assert out["figure"]["series"]["dijkstra extended"][1] <= out["figure"]["series"]["dijkstra full"][1]
+    assert main(["optimum", "two-link", "--resolutions", "3,2,1"]) == 2  # not a constant ratio: a clear error
+    assert "constant ratio" in capsys.readouterr().err
