@@ -1,22 +1,106 @@
-"""Compiled inner loops of the arm model (numba), for the batch sizes of lattices (10^6 and more)."""
+"""Compiled inner loops of the arm model (numba), for the batch sizes of lattices (10^6 and more).
+
+The static torques tau_i = sum_{j >= i} k_j cos(phi_j) of a batch are bound by the cosines
+(one per joint and configuration). libm's ``cos`` is a scalar call the compiler cannot
+vectorise, so :func:`poly_cos` is a branch-free cosine that it can: Cody-Waite reduction
+by pi/2 in three parts (the 33 + 33 + 53 bit split of fdlibm's ``__ieee754_rem_pio2``, exact
+products for |x| < 2^19 pi/2) and fdlibm's minimax kernels ``__kernel_cos`` /
+``__kernel_sin`` on |r| <= pi/4, the quadrant chosen by selects. It agrees with libm's cos
+within 1 ulp (tested against numpy on random angles, near +-pi and near multiples of
+pi/2). The kernels are compiled without ``fastmath``: re-association would undo the
+reduction's compensation.
+"""
 
 from __future__ import annotations
 
 import numba
 import numpy as np
 
+# pi/2 split for Cody-Waite reduction (fdlibm e_rem_pio2.c: pio2_1, pio2_2, pio2_2t)
+_INVPIO2 = 6.36619772367581382433e-01
+_PIO2_1 = 1.57079632673412561417e+00
+_PIO2_2 = 6.07710050630396597660e-11
+_PIO2_2T = 2.02226624879595063154e-21
+_ROUND = 6755399441055744.0  # 1.5 * 2^52: x + _ROUND - _ROUND rounds x to an integer (|x| < 2^51)
+# fdlibm k_cos.c and k_sin.c minimax coefficients on [-pi/4, pi/4]
+_C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015872894767294178e-05
+_C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
+_S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.98412698298579493134e-04
+_S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
 
-@numba.njit(cache=True, fastmath=True)
-def static_torques_kernel(q: np.ndarray, k: np.ndarray, out: np.ndarray) -> np.ndarray:  # pragma: no cover
-    """tau_i = sum_{j >= i} k_j cos(q_1 + ... + q_j) for each row of q (m, n); writes out (m, n)."""
-    m, n = q.shape
-    for r in range(m):
-        phi = 0.0
-        for j in range(n):
-            phi += q[r, j]
-            out[r, j] = k[j] * np.cos(phi)
+BLOCK = 256  # configurations per block: the cosines of a block run over contiguous scratch arrays
+PARALLEL_MIN = 1 << 16  # batches at least this large are split over the cores (prange)
+
+
+@numba.njit(cache=True, inline="always")
+def poly_cos(x: float) -> float:  # pragma: no cover
+    """cos(x) within 1 ulp of libm for |x| < 2^19 pi/2 (~8e5 rad), branch-free so loops vectorise."""
+    kf = (x * _INVPIO2 + _ROUND) - _ROUND  # nearest integer to x / (pi/2)
+    k = np.int64(kf)
+    r = ((x - kf * _PIO2_1) - kf * _PIO2_2) - kf * _PIO2_2T  # x - k pi/2, |r| <= pi/4 (+ rounding)
+    z = r * r
+    hz = 0.5 * z
+    w = 1.0 - hz
+    c = w + (((1.0 - w) - hz) + z * (z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (_C5 + z * _C6)))))))
+    s = r + (z * r) * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
+    val = s if (k & 1) == 1 else c  # cos(r + k pi/2) = cos r, -sin r, -cos r, sin r
+    return -val if ((k + 1) & 2) != 0 else val
+
+
+@numba.njit(cache=True, inline="always")
+def _block(q, k, out, r0, nb, phi, cb):  # pragma: no cover
+    n = q.shape[1]
+    for i in range(nb):
+        phi[i] = 0.0
+    for j in range(n):
+        kj = k[j]
+        for i in range(nb):
+            phi[i] += q[r0 + i, j]
+        for i in range(nb):  # contiguous: vectorised
+            cb[j, i] = kj * poly_cos(phi[i])
+    for i in range(nb):
         acc = 0.0
         for j in range(n - 1, -1, -1):
-            acc += out[r, j]
-            out[r, j] = acc
+            acc += cb[j, i]
+            out[r0 + i, j] = acc
+
+
+@numba.njit(cache=True)
+def _static_serial(q, k, out):  # pragma: no cover
+    m, n = q.shape
+    phi = np.empty(BLOCK)
+    cb = np.empty((n, BLOCK))
+    for r0 in range(0, m, BLOCK):
+        _block(q, k, out, r0, min(BLOCK, m - r0), phi, cb)
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _static_parallel(q, k, out):  # pragma: no cover
+    m, n = q.shape
+    nblocks = (m + BLOCK - 1) // BLOCK
+    for b in numba.prange(nblocks):
+        phi = np.empty(BLOCK)
+        cb = np.empty((n, BLOCK))
+        r0 = b * BLOCK
+        _block(q, k, out, r0, min(BLOCK, m - r0), phi, cb)
+    return out
+
+
+def static_torques_kernel(q: np.ndarray, k: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """tau_i = sum_{j >= i} k_j cos(q_1 + ... + q_j) for each row of q (m, n) float64 C-contiguous; writes out (m, n).
+
+    Every row is computed by the same operations whichever variant runs, so the serial and
+    the parallel (``PARALLEL_MIN`` rows and more) results are identical.
+    """
+    if q.shape[0] >= PARALLEL_MIN:
+        return _static_parallel(q, k, out)
+    return _static_serial(q, k, out)
+
+
+@numba.njit(cache=True)
+def poly_cos_array(x: np.ndarray, out: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """:func:`poly_cos` over a 1-D array (for tests and benchmarks)."""
+    for i in range(x.shape[0]):
+        out[i] = poly_cos(x[i])
     return out

@@ -178,6 +178,79 @@ def test_static_torques_equal_rnea_at_rest_batched():
     np.testing.assert_allclose(arm.static_torques(q), arm.gravity_torques(q))
 
 
+def _pin_gravity(model, q: np.ndarray) -> np.ndarray:
+    data = model.createData()
+    return np.array([pin.computeGeneralizedGravity(model, data, qk) for qk in q])
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5])
+def test_vectorised_static_torques_equal_rnea_at_rest_to_1e12(n):
+    """The vectorised kernel (polynomial cosine) against Pinocchio's gravity torques and our numpy RNEA at rest.
+
+    Measure: |tau_i - ref_i| <= 1e-12 * s_i, with s_i = sum_{j >= i} |k_j| the torque of joint i with the
+    arm horizontal (taken from Pinocchio at q = 0): the scale of tau_i, which stays meaningful where
+    tau_i itself crosses zero (a plain relative error is unbounded there for any implementation)."""
+    from dynamics._kernels import BLOCK
+
+    rng = np.random.default_rng(500 + n)
+    for _ in range(4):
+        arm = random_arm(rng, n)
+        model = pinocchio_model(arm)
+        scale = np.abs(_pin_gravity(model, np.zeros((1, n)))[0])
+        q = rng.uniform(-np.pi, np.pi, (3 * BLOCK + 17, n))  # several blocks and a partial one
+        ours = arm.static_torques(q)
+        ref = _pin_gravity(model, q)
+        z = np.zeros_like(q)
+        rnea = arm.inverse_dynamics(q, z, z)
+        assert np.max(np.abs(ours - ref) / scale) <= 1e-12
+        assert np.max(np.abs(ours - rnea) / scale) <= 1e-12
+
+
+@pytest.mark.parametrize("n", [1, 3, 5])
+def test_static_torques_near_pi_keep_ulp_agreement(n):
+    """Joint angles at and next to +-pi (cumulative angles near multiples of pi): ulp-level agreement with Pinocchio.
+
+    Bound: 4 (n + 1) eps * s_i (s_i as above): the cumulative angle phi_j carries up to j roundings of
+    ulp(j pi) and the cosine 1 ulp, each term is at most |k_j|."""
+    rng = np.random.default_rng(600 + n)
+    arm = random_arm(rng, n)
+    model = pinocchio_model(arm)
+    scale = np.abs(_pin_gravity(model, np.zeros((1, n)))[0])
+    eps = np.finfo(float).eps
+    base = rng.choice([-np.pi, np.pi], (2000, n))
+    tiny = rng.integers(-4, 5, (2000, n)) * np.spacing(np.pi) * rng.choice([1.0, 1e3, 1e6], (2000, 1))
+    q = base + tiny
+    err = np.abs(arm.static_torques(q) - _pin_gravity(model, q)) / scale
+    assert np.max(err) <= 4 * (n + 1) * eps
+
+
+def test_polynomial_cosine_within_one_ulp_of_libm():
+    from dynamics._kernels import poly_cos_array
+
+    rng = np.random.default_rng(7)
+    x = np.concatenate([
+        rng.uniform(-6 * np.pi, 6 * np.pi, 200_000),
+        np.pi + np.arange(-2000, 2001) * np.spacing(np.pi), -np.pi + np.arange(-2000, 2001) * 1e-9,
+        np.arange(-24, 25) * (np.pi / 2) + rng.uniform(-1e-6, 1e-6, 49),  # near the zeros and the quadrant edges
+        np.arange(-24, 25) * (np.pi / 4), [0.0, -0.0, 1e-300, 5e-324]])
+    ours = poly_cos_array(x, np.empty_like(x))
+    ref = np.cos(x)
+    assert np.max(np.abs(ours - ref) / np.spacing(np.abs(ref))) <= 1.0
+
+
+def test_parallel_static_torques_equal_serial_exactly():
+    from dynamics._kernels import PARALLEL_MIN, _static_parallel, _static_serial
+
+    rng = np.random.default_rng(8)
+    arm = random_arm(rng, 3)
+    q = rng.uniform(-np.pi, np.pi, (PARALLEL_MIN + 300, 3))
+    k = arm.gravity_coefficients()
+    a = _static_serial(q, k, np.empty_like(q))
+    b = _static_parallel(q, k, np.empty_like(q))
+    assert np.array_equal(a, b)
+    assert np.array_equal(arm.static_torques(q), a)  # large batches take the parallel path
+
+
 def test_mass_matrix_spd_and_forward_dynamics_inverts():
     rng = np.random.default_rng(11)
     for n in (1, 2, 3, 5):
