@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import gc
 import time
+import tracemalloc
 
 import numpy as np
 import pytest
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra as sp_dijkstra
 
+from planners.grid import search_kernel
 from planners.grid.lattice import direction_steps
 from planners.grid.search_kernel import CLOSED, StrideGraph, search, tiny_grid_graph, warmup
 
@@ -172,13 +175,37 @@ def test_statuses_timeout_limit_unreachable():
     assert res.expanded == 30 * 3600
 
 
-def test_search_arrays_are_o_of_nodes():
+def test_search_memory_measured_is_25_bytes_per_node_plus_a_small_heap():
+    """Peak memory allocated during a search, measured by tracemalloc (numpy's allocations are traced;
+    the kernel allocates nothing itself): (g, rate) 16 + parent 4 + state 1 + heap position 4 bytes
+    per node, and a heap that grows with OPEN instead of one entry per node (12 bytes more per node)."""
     rng = np.random.default_rng(2)
-    for shape in ((20, 20, 20), (40, 40, 40)):
-        g = random_graph(rng, shape, blocked=0.0)
-        res = search(g, 0, g.n_nodes - 1)
-        # (g, rate) 16 + parent 4 + state 1 + heap key 8 + heap node 4 + position 4 bytes per node
-        assert res.search_bytes == 37 * g.n_nodes
+    g = random_graph(rng, (60, 60, 60), blocked=0.0)
+    N = g.n_nodes
+    gc.collect()
+    tracemalloc.start()
+    try:
+        tracemalloc.reset_peak()
+        base = tracemalloc.get_traced_memory()[0]
+        res = search(g, 0, N - 1)
+        peak = tracemalloc.get_traced_memory()[1] - base
+    finally:
+        tracemalloc.stop()
+    assert res.found
+    assert 25 * N <= peak <= 30 * N
+    assert abs(res.search_bytes - peak) <= 0.1 * peak  # the self-reported figure is close to the measured one
+
+
+def test_heap_growth_keeps_the_costs(monkeypatch):
+    """A heap that starts with one entry and doubles many times gives scipy's costs."""
+    monkeypatch.setattr(search_kernel, "HEAP_START", 1)
+    rng = np.random.default_rng(3)
+    g = random_graph(rng, (12, 11, 10), blocked=0.1)
+    start = int(rng.integers(g.n_nodes))
+    res = search(g, start, -1)
+    ref = sp_dijkstra(explicit_csr(g), directed=True, indices=start)
+    np.testing.assert_allclose(res.g, ref, rtol=1e-12, atol=0)
+    assert res.search_bytes > 25 * g.n_nodes
 
 
 def test_bad_input_raises():
@@ -193,8 +220,28 @@ def test_bad_input_raises():
         search(tiny_grid_graph((70, 70)), 0, 1, trace=True)
 
 
-def test_warmup_returns_seconds():
-    assert warmup() >= 0.0
+def test_warmup_compiles_every_variant_the_planners_use():
+    """After warmup no planner's call compiles anything new, and each variant gives scipy's costs."""
+    warmup()
+    compiled = len(search_kernel._run.signatures)
+    rng = np.random.default_rng(4)
+    g = random_graph(rng, (7, 6, 5), blocked=0.1)
+    A = explicit_csr(g)
+    start, goal = 0, g.n_nodes - 1
+    ref = sp_dijkstra(A, directed=True, indices=start)
+    to_goal = sp_dijkstra(A.T.tocsr(), directed=True, indices=goal)
+    h = np.where(np.isfinite(to_goal), 0.5 * to_goal, np.inf)
+    allowed = np.ones(g.n_nodes, np.uint8)
+    np.testing.assert_allclose(search(g, start, -1).g, ref, rtol=1e-12)  # heuristic tables
+    costs = [search(g, start, goal).cost,  # dijkstra
+             search(g, start, goal, heuristic=h).cost,  # astar
+             search(g, start, goal, allowed=allowed).cost,  # modified_dijkstra's corridor
+             search(g, start, goal, heuristic=h, allowed=allowed).cost]
+    if np.isfinite(ref[goal]):
+        np.testing.assert_allclose(costs, ref[goal], rtol=1e-12)
+        wa = search(g, start, goal, heuristic=h, weight=2.0, reopen=False)  # weighted astar
+        assert ref[goal] - 1e-9 <= wa.cost <= 2.0 * ref[goal] + 1e-9
+    assert len(search_kernel._run.signatures) == compiled
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -214,3 +261,55 @@ def test_weighted_without_reopening_keeps_the_bound(seed):
         res = search(g, start, goal, heuristic=h, weight=w, reopen=False)
         assert res.found and res.reopened == 0
         assert opt - 1e-9 <= res.cost <= w * opt + 1e-9
+
+
+def _scipy_path(pred: np.ndarray, start: int, goal: int) -> list[int]:
+    out = [goal]
+    while out[-1] != start:
+        out.append(int(pred[out[-1]]))
+    return out[::-1]
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("heap_start", [search_kernel.HEAP_START, 1])
+def test_paths_equal_scipy_predecessors_where_the_optimum_is_unique(seed, heap_start, monkeypatch):
+    """Random real rates make the optimum unique (almost surely): every variant (plain, heuristic,
+    corridor mask, a heap grown from one entry) returns scipy's predecessor path and cost."""
+    monkeypatch.setattr(search_kernel, "HEAP_START", heap_start)
+    rng = np.random.default_rng(400 + seed)
+    g = random_graph(rng, (9, 8, 7), blocked=0.1)
+    A = explicit_csr(g)
+    start, goal = (int(x) for x in rng.integers(g.n_nodes, size=2))
+    dist, pred = sp_dijkstra(A, directed=True, indices=start, return_predecessors=True)
+    if not np.isfinite(dist[goal]) or start == goal:
+        return
+    ref = _scipy_path(pred, start, goal)
+    to_goal = sp_dijkstra(A.T.tocsr(), directed=True, indices=goal)
+    h = np.where(np.isfinite(to_goal), 0.7 * to_goal, np.inf)
+    for kw in ({}, {"heuristic": h}, {"allowed": np.ones(g.n_nodes, np.uint8)}):
+        res = search(g, start, goal, **kw)
+        assert res.cost == pytest.approx(dist[goal], rel=1e-12)
+        assert res.path.tolist() == ref
+
+
+def test_shipped_lattice_path_equals_scipy():
+    """The thesis-lift lattice at 10 deg (26 neighbours): the kernel's path and cost are scipy's on the same edges."""
+    from benchmarks.scenarios import load_scenario
+    from planners.grid.grid_planners import _connect
+    from planners.grid.lattice import build_lattice
+
+    problem = load_scenario("thesis-lift")
+    lat = build_lattice(problem, float(np.deg2rad(10.0)))
+    ends = _connect(problem, lat, None)
+    rows, cols, w = [], [], []
+    for d in range(len(lat.steps)):  # the edges from the bits, direction by direction
+        v = np.flatnonzero((lat.edge_bits[:, d >> 3] >> np.uint8(d & 7)) & np.uint8(1))
+        u = v + lat.dir_offset[d]
+        rows.append(v)
+        cols.append(u)
+        w.append(0.5 * (lat.rate[v] + lat.rate[u]) * lat.dir_length[d])
+    A = csr_matrix((np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(lat.n_nodes,) * 2)
+    dist, pred = sp_dijkstra(A, directed=True, indices=ends.s0, return_predecessors=True)
+    res = search(lat.graph(), ends.s0, ends.g0)
+    assert res.cost == pytest.approx(dist[ends.g0], rel=1e-12)
+    assert res.path.tolist() == _scipy_path(pred, ends.s0, ends.g0)

@@ -11,7 +11,7 @@ adjacency list. The cost of the edge v -> v + dir_offset[d] is the trapezoid
 (node cost rates times the edge's length). The thesis's 2-D grid is the special case
 rate = 1, dir_length = 1 (every step costs 1, diagonals included).
 
-The search is the thesis's (sec. 2.2, steps 1-4): OPEN is a binary heap, CLOSE the
+The search is the thesis's (sec. 2.2, steps 1-4): OPEN is a 4-ary heap, CLOSE the
 nodes marked closed; the node with the smallest key is selected, its children's
 costs are computed, a child already OPEN keeps the smaller cost (3a), a CLOSED child
 that gets a cheaper cost is re-opened (3b), a new child is added (3c); the search
@@ -20,10 +20,15 @@ g + weight * h for (weighted) A*. Ties are broken by node index (or by a given r
 e.g. the numbering of the thesis's figure 2.3): the order is (key, index) everywhere,
 so results are reproducible.
 
-Every array is O(nodes): (g, rate) pairs, parent, state, the heap of (key, node) pairs and
-heap positions (and h for A*). The compiled function runs a bounded number of expansions and
-returns, so the Python wrapper checks the deadline every ``chunk`` expansions and
-resumes; compile time is paid by :func:`warmup` (numba ``cache=True`` keeps it on disk).
+The per-node arrays are (g, rate) pairs (and h for A*), parent, state and heap positions:
+25 bytes per node for Dijkstra. The heap of (key, node) pairs starts small and doubles when
+full (OPEN is the search's frontier, a few percent of the nodes on the lattices measured:
+62 k entries at most for the 2.1 M-node thesis-lift lattice at 2 deg). The heap is 4-ary
+(measured, ``liftbench perf grid``: its sift-down is half as deep, and the children of a
+node share a cache line, which paid against the binary heap). The compiled function runs a
+bounded number of expansions and returns, so the Python wrapper checks the deadline every
+``chunk`` expansions, grows the heap when it is full, and resumes; compile time is paid by
+:func:`warmup` (numba ``cache=True`` keeps it on disk).
 """
 
 from __future__ import annotations
@@ -38,11 +43,13 @@ from numba import njit
 # node states
 NEW, OPEN, CLOSED = 0, 1, 2
 # return codes of the compiled chunk
-_FOUND, _EXHAUSTED, _CHUNK_DONE = 0, 1, 2
+_FOUND, _EXHAUSTED, _CHUNK_DONE, _HEAP_FULL = 0, 1, 2, 3
 # counters layout
 _HS, _EXP, _GEN, _REOP, _TRN, _TROV = 0, 1, 2, 3, 4, 5
 
 DEFAULT_CHUNK = 8192
+ARITY = 4  # children per heap node: half the depth of a binary heap (measured faster, see the module docstring)
+HEAP_START = 1 << 14  # initial heap capacity (entries); doubled when full
 
 
 @dataclass
@@ -99,7 +106,7 @@ class SearchResult:
         generated: children produced (edges relaxed, allowed neighbours only).
         reopened: CLOSED nodes put back on OPEN with a cheaper cost (thesis step 3b).
         search_time_s: wall seconds inside the search.
-        search_bytes: bytes of the search's own O(N) arrays.
+        search_bytes: bytes of the search's own arrays (per-node arrays and the heap's final capacity).
         g: (N,) cost-to-come (inf where never reached); state: (N,) 0 new, 1 open, 2 closed;
         parent: (N,) int32 (-1 none).
         trace: for tiny graphs, one dict per expansion (see :func:`search`).
@@ -144,7 +151,7 @@ def _less(ka, va, kb, vb, rank):
 def _sift_up(hk, hv, pos, rank, i, k, v):
     """Move the hole at i up until (k, v) fits, then place it there."""
     while i > 0:
-        p = (i - 1) >> 1
+        p = (i - 1) // ARITY
         if _less(k, v, hk[p], hv[p], rank):
             hk[i] = hk[p]
             hv[i] = hv[p]
@@ -161,15 +168,21 @@ def _sift_up(hk, hv, pos, rank, i, k, v):
 def _sift_down(hk, hv, pos, rank, i, size, k, v):
     """Move the hole at i down until (k, v) fits, then place it there."""
     while True:
-        c = 2 * i + 1
+        c = ARITY * i + 1
         if c >= size:
             break
-        if c + 1 < size and _less(hk[c + 1], hv[c + 1], hk[c], hv[c], rank):
-            c += 1
-        if _less(hk[c], hv[c], k, v, rank):
-            hk[i] = hk[c]
-            hv[i] = hv[c]
-            pos[hv[i]] = i
+        bk = hk[c]
+        bv = hv[c]
+        e = min(c + ARITY, size)
+        for cc in range(c + 1, e):
+            if _less(hk[cc], hv[cc], bk, bv, rank):
+                c = cc
+                bk = hk[cc]
+                bv = hv[cc]
+        if _less(bk, bv, k, v, rank):
+            hk[i] = bk
+            hv[i] = bv
+            pos[bv] = i
             i = c
         else:
             break
@@ -195,7 +208,10 @@ def _push_start(start, start_cost, h, weight, nd, parent, state, hk, hv, pos, cn
 @njit(cache=True)
 def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
          parent, state, hk, hv, pos, cnt, goal, max_exp, trace, reopen):
-    """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done.
+    """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done, 3 heap full.
+
+    The heap (hk, hv) may be shorter than N: before each expansion the kernel returns 3 unless
+    there is room for all of the node's children, and the caller grows it and calls again.
 
     ``nd[v] = (g[v], rate[v])``, or ``(g[v], rate[v], h[v])`` with a heuristic (``h`` is then
     the caller's array, used as a flag), side by side, so a relaxation touches one cache
@@ -213,9 +229,13 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
     reopened = cnt[_REOP]
     done = 0
     code = _EXHAUSTED
+    cap = hk.shape[0] - bits.shape[1] * 8  # room for every child of the next node
     while hs > 0:
         if done >= max_exp:
             code = _CHUNK_DONE
+            break
+        if hs > cap:
+            code = _HEAP_FULL
             break
         v = hv[0]
         hs -= 1
@@ -373,8 +393,9 @@ def search(
     g = nd[:, 0]
     parent = np.full(N, -1, dtype=np.int32)
     state = np.zeros(N, dtype=np.uint8)
-    hk = np.empty(N, dtype=np.float64)
-    hv = np.empty(N, dtype=np.int32)
+    hcap = min(N, HEAP_START) + 8 * graph.edge_bits.shape[1]
+    hk = np.empty(hcap, dtype=np.float64)
+    hv = np.empty(hcap, dtype=np.int32)
     pos = np.full(N, -1, dtype=np.int32)
     cnt = np.zeros(6, dtype=np.int64)
     h = None
@@ -404,8 +425,7 @@ def search(
         tr = (np.full(cap, -1, np.int64), np.zeros(cap, np.int64), np.full((cap, D), -1, np.int64),
               np.zeros((cap, D)), np.zeros((cap, N), np.uint8), np.zeros((cap, N)),
               np.zeros((cap, N), np.int32), np.zeros((cap, N), np.int64), np.zeros(N, np.int64))
-    search_bytes = sum(a.nbytes for a in (nd, parent, state, hk, hv, pos))
-    search_bytes += 0 if al is None else al.nbytes
+    fixed_bytes = sum(a.nbytes for a in (nd, parent, state, pos)) + (0 if al is None else al.nbytes)
     w = float(weight)
     if not (w >= 0):
         raise ValueError(f"weight must be >= 0, got {weight}")
@@ -431,9 +451,13 @@ def search(
             break
         if code == _EXHAUSTED:
             break
+        if code == _HEAP_FULL:
+            hk, hv = _grown(hk, hv, int(cnt[_HS]))
+            continue
         if deadline is not None and time.perf_counter() > deadline:
             status = "timeout"
             break
+    search_bytes = fixed_bytes + hk.nbytes + hv.nbytes
     path = _extract_path(parent, int(start), int(goal)) if status == "found" else np.empty(0, np.int64)
     cost = float(g[goal]) if status == "found" else float("inf")
     steps = _trace_steps(tr, cnt, h, w, rk) if tr is not None else None
@@ -443,6 +467,15 @@ def search(
         g=g, state=state, parent=parent, trace=steps,
         extra={"trace_overflow": bool(cnt[_TROV])} if tr is not None else {},
     )
+
+
+def _grown(hk: np.ndarray, hv: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The heap arrays with twice the capacity, the first ``size`` entries kept."""
+    k2 = np.empty(2 * hk.shape[0], dtype=hk.dtype)
+    v2 = np.empty(2 * hv.shape[0], dtype=hv.dtype)
+    k2[:size] = hk[:size]
+    v2[:size] = hv[:size]
+    return k2, v2
 
 
 def _trace_steps(tr: tuple, cnt: np.ndarray, h: np.ndarray | None, weight: float,
