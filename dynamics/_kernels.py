@@ -65,7 +65,7 @@ def _block(q, k, out, r0, nb, phi, cb):  # pragma: no cover
             out[r0 + i, j] = acc
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _static_serial(q, k, out):  # pragma: no cover
     m, n = q.shape
     phi = np.empty(BLOCK)
@@ -75,7 +75,7 @@ def _static_serial(q, k, out):  # pragma: no cover
     return out
 
 
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, nogil=True)
 def _static_parallel(q, k, out):  # pragma: no cover
     m, n = q.shape
     nblocks = (m + BLOCK - 1) // BLOCK

@@ -34,13 +34,18 @@ the bounds are inflated by a relative 1e-9, so rounding cannot make the test uns
 Problems whose validity functions are overridden (test doubles) or obstacles of other
 kinds fall back to ``edge_check="dense"``.
 
-Nodes can also be evaluated lazily, for a region only (:meth:`Lattice.evaluate`), which
-is how ``modified_dijkstra`` builds its corridor without touching the rest of the lattice.
+A full build evaluates its nodes in chunks on one thread per core (:func:`build_threads`):
+each chunk writes only its own nodes' entries with the same operations as the serial build,
+so the result is the same bit for bit (tested). Nodes can also be evaluated lazily, for a
+region only (:meth:`Lattice.evaluate`), which is how ``modified_dijkstra`` builds its
+corridor without touching the rest of the lattice.
 """
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -56,7 +61,15 @@ CONNECTIVITIES = ("full", "axis")
 MAX_LATTICE_NODES = 400_000_000
 NODE_CHUNK = 1 << 15  # nodes per batched call of the problem's functions
 PAIR_CHUNK = 1 << 16  # edges per batched motion_valid call
+BUILD_THREADS: int | None = None  # None: one thread per available core (1: the serial build)
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+
+
+def build_threads() -> int:
+    """Threads for a build's node evaluation: :data:`BUILD_THREADS`, or the cores this process may use."""
+    if BUILD_THREADS is not None:
+        return max(1, int(BUILD_THREADS))
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 class LatticeTimeout(Exception):
@@ -160,8 +173,14 @@ class Lattice:
         return c @ self.strides
 
     def config(self, idx: np.ndarray) -> np.ndarray:
-        """Joint configurations of node indices, rad; (...,) -> (..., n)."""
-        return self.q_lo + self.coords(idx) * self.resolution_rad
+        """Joint configurations of node indices, rad; (...,) -> (..., n): q = q_lo + k * delta."""
+        idx = np.asarray(idx, dtype=np.int64)
+        flat = np.ascontiguousarray(idx.reshape(-1))
+        if flat.size and (flat.min() < 0 or flat.max() >= self.n_nodes):
+            raise ValueError("node index outside the lattice")
+        out = _node_configs(flat, np.asarray(self.shape, dtype=np.int64), self.q_lo, float(self.resolution_rad),
+                            np.empty((flat.size, self.n)))
+        return out.reshape(*idx.shape, self.n)
 
     def graph(self) -> StrideGraph:
         """The stride graph the search kernel runs on (shares this lattice's arrays)."""
@@ -204,27 +223,27 @@ class Lattice:
         p = self.problem
         own_api = type(p).is_valid is Problem.is_valid and type(p).static_cost_rate is Problem.static_cost_rate
         contiguous = bool(new[-1] - new[0] + 1 == new.size)  # e.g. a full build: slices, not fancy indexing
-        for a in range(0, new.size, NODE_CHUNK):
+
+        def chunk(a: int) -> None:
             if deadline is not None and time.perf_counter() > deadline:
                 raise LatticeTimeout
-            idx = new[a:a + NODE_CHUNK]
-            q = self.config(idx)
-            if contiguous:
-                idx = slice(int(idx[0]), int(idx[-1]) + 1)
-            tau = p.arm.static_torques(q)
-            clear = p.link_clearances(q, depth=False) if (p.obstacles and (lip or own_api)) else None
-            if own_api:  # torques and clearances once per node, for validity, rate and margins alike
-                ok = np.asarray(p.valid_from(q, tau, clear), dtype=bool)
-                rate = p.cost_rate_from(tau)
-            else:  # a Problem subclass with its own validity or cost: ask it
-                ok = np.asarray(p.is_valid(q), dtype=bool)
-                rate = p.static_cost_rate(q)
-            self.valid[idx] = ok
-            self.rate[idx] = np.where(ok, rate, 0.0)
-            if lip:
-                self._tmarg[idx] = _round_down_f32(p.tau_max - np.abs(tau))
-                if self._cmarg is not None:
-                    self._cmarg[idx] = _round_down_f32(clear)
+            self._evaluate_chunk(new[a:a + NODE_CHUNK], contiguous, lip, own_api)
+
+        starts = range(0, new.size, NODE_CHUNK)
+        threads = min(build_threads(), len(starts) // 2) if own_api else 1
+        if threads > 1:  # chunks are independent and numpy / the torque kernel release the GIL
+            with ThreadPoolExecutor(threads) as pool:
+                futures = [pool.submit(chunk, a) for a in starts]
+                try:
+                    for f in futures:
+                        f.result()
+                except BaseException:
+                    for f in futures:
+                        f.cancel()
+                    raise
+        else:
+            for a in starts:
+                chunk(a)
         self.evaluated[new] = 1
         t_nodes = time.perf_counter() - t0
 
@@ -281,6 +300,27 @@ class Lattice:
         st["edges_dense_valid"] = st.get("edges_dense_valid", 0) + ndense_ok
         st["node_time_s"] = st.get("node_time_s", 0.0) + t_nodes
         st["build_time_s"] = st.get("build_time_s", 0.0) + time.perf_counter() - t0
+
+    def _evaluate_chunk(self, idx: np.ndarray, contiguous: bool, lip: bool, own_api: bool) -> None:
+        """Node data of the nodes ``idx`` (sorted; a range when ``contiguous``): writes only their entries."""
+        p = self.problem
+        q = self.config(idx)
+        if contiguous:
+            idx = slice(int(idx[0]), int(idx[-1]) + 1)
+        tau = p.arm.static_torques(q)
+        clear = p.link_clearances(q, depth=False) if (p.obstacles and (lip or own_api)) else None
+        if own_api:  # torques and clearances once per node, for validity, rate and margins alike
+            ok = np.asarray(p.valid_from(q, tau, clear), dtype=bool)
+            rate = p.cost_rate_from(tau)
+        else:  # a Problem subclass with its own validity or cost: ask it
+            ok = np.asarray(p.is_valid(q), dtype=bool)
+            rate = p.static_cost_rate(q)
+        self.valid[idx] = ok
+        self.rate[idx] = np.where(ok, rate, 0.0)
+        if lip:
+            _store_round_down(self._tmarg, idx, p.tau_max - np.abs(tau))
+            if self._cmarg is not None:
+                _store_round_down(self._cmarg, idx, clear)
 
     def _alloc_margins(self) -> None:
         p = self.problem
@@ -420,6 +460,15 @@ def _certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> 
     return count
 
 
+def _store_round_down(dest: np.ndarray, idx: slice | np.ndarray, x: np.ndarray) -> None:
+    """dest[idx] = x as float32 rounded toward -inf (:func:`_round_down_f32`, compiled for a slice)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if isinstance(idx, slice):
+        _round_down_into(x, dest[idx])
+    else:
+        dest[idx] = _round_down_into(x, np.empty(x.shape, np.float32))
+
+
 def _round_down_f32(x: np.ndarray) -> np.ndarray:
     """float32 values <= x (round toward -inf), so margins never grow by rounding."""
     x = np.asarray(x, dtype=np.float64)
@@ -428,6 +477,31 @@ def _round_down_f32(x: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- compiled helpers
+
+
+@njit(cache=True, nogil=True)
+def _node_configs(idx, shape, q_lo, delta, out):
+    """out[i] = q_lo + k(idx[i]) * delta, k the C-order coordinates of the node index; (m,) -> (m, n)."""
+    n = shape.shape[0]
+    for i in range(idx.shape[0]):
+        r = idx[i]
+        for a in range(n - 1, -1, -1):
+            c = r % shape[a]
+            r //= shape[a]
+            out[i, a] = q_lo[a] + np.float64(c) * delta
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _round_down_into(x, out):
+    """out = float32 values <= x (round toward -inf), elementwise over (m, n); returns out."""
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            y = np.float32(x[i, j])
+            if np.float64(y) > x[i, j]:
+                y = np.nextafter(y, np.float32(-np.inf))
+            out[i, j] = y
+    return out
 
 
 @njit(cache=True)
@@ -653,3 +727,5 @@ def warmup_helpers() -> None:
     abstract_bits(bits, valid, shape, steps, np.array([3, 1]), np.array([1, 3]), np.zeros(9, np.int64) - 1,
                   np.zeros((3, 1), np.uint8))
     mark_boxes(shape, np.zeros((1, 2), np.int64), 1, np.zeros(N, np.uint8))
+    _node_configs(todo, shape, np.zeros(2), 0.1, np.empty((N, 2)))
+    _round_down_into(np.zeros((N, 2)), f32)
