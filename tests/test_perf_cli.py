@@ -34,9 +34,12 @@ def test_perf_grid_quick_json(tmp_path):
                 "relaxations", "relaxations_per_s"):
         assert ours[key] is not None, key
     assert impl["scipy-shared"]["relaxations_per_s"] > 0
-    # the grid's targets are listed, not judged: they need the 2 and 5 deg lattices
+    # the grid's targets are listed, not judged: they need the 1, 2, 3 and 5 deg lattices
     targets = [r for r in all_rows if r["section"] == "targets"]
-    assert len(targets) == 6 and all(t["met"] is None for t in targets)
+    assert len(targets) == 10 and all(t["met"] is None for t in targets)
+    assert {"liftbench plan thesis-lift dijkstra @1deg: solve time (s)",
+            "liftbench plan thesis-lift dijkstra @1deg: peak RSS of the process (MB)",
+            "dijkstra edge relaxations per second @2deg (M/s)"} <= {t["case"] for t in targets}
     assert {r["section"] for r in all_rows} == {"grid", "targets"}
     # the scaling plot next to the CSV
     assert data["plot"] == str(tmp_path / "perf_scaling.png")
@@ -130,14 +133,18 @@ def test_scaling_fit_recovers_a_power_law_and_plots(tmp_path):
 def test_targets_are_judged_on_the_rows():
     rows = [
         {"section": "grid", "case": "thesis-lift@2deg", "implementation": "liftbench-dijkstra",
-         "speedup_vs_scipy-shared": 6.0, "speedup_vs_scipy-dense": 40.0, "memory_ratio_vs_scipy-shared": 0.2,
-         "memory_ratio_vs_scipy-dense": 0.05, "total_time_s": 1.0, "peak_mb": 3.0},
+         "speedup_vs_scipy-shared": 9.0, "speedup_vs_scipy-dense": 40.0, "memory_ratio_vs_scipy-shared": 0.2,
+         "memory_ratio_vs_scipy-dense": 0.05, "total_time_s": 1.0, "peak_mb": 3.0, "relaxations_per_s": 6e7},
         {"section": "grid", "case": "thesis-lift@5deg", "implementation": "liftbench-dijkstra",
-         "speedup_vs_networkx": 150.0},
+         "speedup_vs_networkx": 250.0},
+        {"section": "grid", "case": "thesis-lift@1deg plan", "implementation": "liftbench plan (child process)",
+         "status": "exact", "total_time_s": 7.0, "peak_rss_mb": 800.0},
+        {"section": "grid", "case": "thesis-lift@3deg", "implementation": "liftbench-dijkstra-extended",
+         "status": "exact", "time_ratio_vs_full": 2.5, "total_time_s": 1.0},
         {"section": "grid", "case": "thesis-lift@2deg", "implementation": "liftbench-modified_dijkstra",
          "expansion_ratio_vs_dijkstra": 8.0, "gap_to_dijkstra": 0.0},
-        {"section": "dynamics", "case": "static_torques", "size": 1000, "ratio": 25.0},
-        {"section": "dynamics", "case": "static_torques", "size": 10**6, "ratio": 19.0},
+        {"section": "dynamics", "case": "static_torques", "size": 1000, "ratio": 60.0},
+        {"section": "dynamics", "case": "static_torques", "size": 10**6, "ratio": 45.0},
         {"section": "rrt", "case": "ompl-defaults:equal-time", "objective": "static", "ratio_vs_length": 0.6},
         {"section": "suite", "case": "x", "status": "ok", "wall_time_s": 250.0, "runs": 3},
     ]
@@ -150,14 +157,19 @@ def test_targets_are_judged_on_the_rows():
     md = t["modified_dijkstra expansions: dijkstra / modified @2deg"]
     assert md["met"] is False and "gap" in md["detail"]
     st = t["batched static_torques vs pinocchio gravity loop (worst batch)"]
-    assert st["measured"] == 19.0 and st["met"] is False  # judged on the worst batch
+    assert st["measured"] == 45.0 and st["met"] is False  # judged on the worst batch
+    assert t["dijkstra edge relaxations per second @2deg (M/s)"]["measured"] == 60.0
+    assert t["dijkstra edge relaxations per second @2deg (M/s)"]["met"] is False
+    assert t["liftbench plan thesis-lift dijkstra @1deg: solve time (s)"]["met"] is True
+    assert t["liftbench plan thesis-lift dijkstra @1deg: peak RSS of the process (MB)"]["met"] is False
+    assert t["dijkstra extended stencil / full stencil time, same resolution"]["met"] is True
     assert t["RRT* torque / path-length iterations/s (ompl-defaults, equal-time)"]["met"] is True
     assert t["RRT* torque / path-length iterations/s (k_nearest=False, equal-time)"]["met"] is None
     assert t["default suite wall time, --jobs 2 (s)"]["met"] is True
     text = targets.format_targets(list(t.values()))
     assert "MISSED" in text and "not measured" in text
     # targets only for the sections that ran
-    assert {r["of_section"] for r in targets.perf_targets(rows[3:4])} == {"dynamics"}
+    assert {r["of_section"] for r in targets.perf_targets(rows[5:6])} == {"dynamics"}
 
 
 # ----------------------------------------------------------------------------- the other sections, tiny sizes

@@ -9,12 +9,17 @@ at 10, 5, 3 and 2 deg (``--quick``: 10 deg), our ``dijkstra`` end to end (lattic
 * ``scipy-shared``: scipy given our lattice's node and edge data (the same build time
   as ours, so the ratio isolates CSR assembly + solve against our search);
 
+Ours and both scipy variants are timed interleaved, best of ``GRID_REPEATS`` (3) each;
 networkx where it finishes within a minute (run in a child process with that limit),
 peak traced memory (``tracemalloc``: numpy allocations; scipy's C heap and Python
 objects of networkx are partly invisible to it, so its figures are lower bounds),
 expansions, edge relaxations per second (ours: edges relaxed by the search / search time;
 scipy: every stored edge / solve time, since its Dijkstra settles every reachable node),
-and ``astar`` / ``modified_dijkstra`` expansions and gaps against ``dijkstra``. Rows of case
+and ``astar`` / ``modified_dijkstra`` expansions and gaps against ``dijkstra``. Case
+``thesis-lift@1deg plan`` (not with ``--quick``) runs ``liftbench plan thesis-lift --planner
+dijkstra --set resolution_deg=1`` in a child process, as a user would, and reports the plan's
+solve time (lattice build + search) and the child's peak resident memory (``ru_maxrss``: the
+whole process, imports and libraries included). Rows of case
 ``fit`` give the exponent k of total time ~ c * nodes^k per implementation (log-log least
 squares over the resolutions it finished).
 """
@@ -39,6 +44,17 @@ GRID_SCENARIO = "thesis-lift"
 GRID_RESOLUTIONS_DEG = (10.0, 5.0, 3.0, 2.0)
 GRID_QUICK_RESOLUTIONS_DEG = (10.0,)
 NETWORKX_LIMIT_S = 60.0
+GRID_REPEATS = 3
+
+
+def _interleaved_best(fns: list, repeats: int) -> list[tuple[Any, float]]:
+    """Run each function ``repeats`` times, interleaved (f1 f2 f3 f1 f2 f3 ...); (last result, best seconds) each."""
+    best = [(None, math.inf) for _ in fns]
+    for _ in range(repeats):
+        for i, fn in enumerate(fns):
+            out, t = _timed(fn)
+            best[i] = (out, min(best[i][1], t))
+    return best
 
 
 def _ours(problem, res_deg: float, planner: str = "dijkstra", **opts: Any):
@@ -193,6 +209,47 @@ def _networkx(res_deg: float, scenario: str, limit_s: float, in_process: bool = 
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+PLAN_1DEG_CASE = f"{GRID_SCENARIO}@1deg plan"
+PLAN_1DEG_LIMIT_S = 900.0
+
+_PLAN_CHILD = """
+import contextlib, io, json, resource, sys, time
+t0 = time.perf_counter()
+from benchmarks.cli import main
+buf = io.StringIO()
+with contextlib.redirect_stdout(buf):
+    rc = main(["plan", sys.argv[1], "--planner", "dijkstra", "--set", "resolution_deg=" + sys.argv[2],
+               "--time-limit", sys.argv[3], "--json"])
+wall = time.perf_counter() - t0
+plan = json.loads(buf.getvalue())
+st = plan.get("stats", {})
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+print(json.dumps({"rc": rc, "wall_time_s": wall, "peak_rss_mb": peak,
+                  "status": plan.get("status"), "cost": plan.get("cost"),
+                  **{k: st.get(k) for k in ("solve_time_s", "build_time_s", "search_time_s", "lattice_nodes",
+                                             "expanded", "generated", "search_bytes", "lattice_bytes")}}))
+"""
+
+
+def plan_in_child(res_deg: float = 1.0, scenario: str = GRID_SCENARIO, limit_s: float = PLAN_1DEG_LIMIT_S) -> dict:
+    """``liftbench plan SCENARIO --planner dijkstra --set resolution_deg=RES`` in a child process: one grid row."""
+    base = {"section": "grid", "case": f"{scenario}@{res_deg:g}deg plan", "resolution_deg": res_deg,
+            "implementation": "liftbench plan (child process)"}
+    try:
+        out = subprocess.run([sys.executable, "-c", _PLAN_CHILD, scenario, f"{res_deg:g}", f"{limit_s:g}"],
+                             capture_output=True, text=True, timeout=limit_s + 120, check=True)
+    except subprocess.TimeoutExpired:
+        return {**base, "status": f"not finished in {limit_s + 120:g} s"}
+    except subprocess.CalledProcessError as exc:
+        raise LiftbenchError(f"liftbench plan at {res_deg:g} deg failed: {exc.stderr.strip()[-500:]}") from exc
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    return {**base, "status": r["status"], "cost": r["cost"], "total_time_s": r["solve_time_s"],
+            "build_time_s": r["build_time_s"], "solve_time_s": r["search_time_s"], "wall_time_s": r["wall_time_s"],
+            "peak_rss_mb": r["peak_rss_mb"], "lattice_nodes": r["lattice_nodes"], "expanded": r["expanded"],
+            "relaxations": r["generated"], "relaxations_per_s": _per_s(r["generated"], r["search_time_s"]),
+            "search_bytes": r["search_bytes"], "lattice_bytes": r["lattice_bytes"]}
+
+
 def perf_grid(quick: bool = False) -> list[dict]:
     """Rows of the grid section (see the module docstring)."""
     from benchmarks.scenarios import load_scenario
@@ -209,7 +266,10 @@ def perf_grid(quick: bool = False) -> list[dict]:
     for res in (GRID_QUICK_RESOLUTIONS_DEG if quick else GRID_RESOLUTIONS_DEG):
         case = f"{GRID_SCENARIO}@{res:g}deg"
         base = {"section": "grid", "case": case, "resolution_deg": res}
-        plan, t_ours = _timed(lambda res=res: _ours(problem, res))
+        # ours and both scipy variants interleaved, best of GRID_REPEATS each (the machine may be shared)
+        timed = _interleaved_best([lambda res=res: _ours(problem, res), lambda res=res: _scipy_shared(problem, res),
+                                   lambda res=res: _scipy_dense(problem, res)], 1 if quick else GRID_REPEATS)
+        (plan, t_ours), (sh, t_sh), (de, t_de) = timed
         _, m_ours = _peak_mb(lambda res=res: _ours(problem, res))
         st = plan.stats
         ours = {**base, "implementation": "liftbench-dijkstra", "status": plan.status.value,
@@ -219,14 +279,12 @@ def perf_grid(quick: bool = False) -> list[dict]:
                 "relaxations": st.get("generated"), "relaxations_per_s": _per_s(st.get("generated"),
                                                                                 st.get("search_time_s")),
                 "warmup_s": warm_s}
-        sh, t_sh = _timed(lambda res=res: _scipy_shared(problem, res))
         _, m_sh = _peak_mb(lambda res=res: _scipy_shared(problem, res))
         ours["edges"] = sh["edges"]
         shared = {**base, "implementation": "scipy-shared", "cost": sh["cost"], "total_time_s": t_sh,
                   "build_time_s": sh["build_time_s"], "solve_time_s": sh["solve_time_s"], "peak_mb": m_sh,
                   "lattice_nodes": sh["nodes"], "edges": sh["edges"],
                   "relaxations_per_s": _per_s(sh["edges"], sh["solve_time_s"])}
-        de, t_de = _timed(lambda res=res: _scipy_dense(problem, res))
         _, m_de = _peak_mb(lambda res=res: _scipy_dense(problem, res))
         dense = {**base, "implementation": "scipy-dense", "cost": de["cost"], "total_time_s": t_de,
                  "build_time_s": de["build_time_s"], "solve_time_s": de["solve_time_s"], "peak_mb": m_de,
@@ -263,7 +321,31 @@ def perf_grid(quick: bool = False) -> list[dict]:
                          "gap_to_dijkstra": p2.cost / plan.cost - 1.0,
                          "corridor_width": p2.stats.get("corridor_width"),
                          "stages": p2.stats.get("stages")})
+    rows += extended_stencil(problem, EXTENDED_RESOLUTION_DEG if not quick else GRID_QUICK_RESOLUTIONS_DEG[0],
+                             rows, 1 if quick else GRID_REPEATS)
+    if not quick:
+        rows.append(plan_in_child(1.0))
     return rows + scaling_fits(rows)
+
+
+EXTENDED_RESOLUTION_DEG = 3.0
+
+
+def extended_stencil(problem, res: float, rows: list[dict], repeats: int) -> list[dict]:
+    """``dijkstra`` with ``connectivity="extended"`` against the full stencil at one resolution (when available)."""
+    from planners.grid.lattice import CONNECTIVITIES
+
+    base = {"section": "grid", "case": f"{GRID_SCENARIO}@{res:g}deg", "resolution_deg": res,
+            "implementation": "liftbench-dijkstra-extended"}
+    if "extended" not in CONNECTIVITIES:
+        return [{**base, "status": "connectivity='extended' not available"}]
+    (full, t_full), (ext, t_ext) = _interleaved_best(
+        [lambda: _ours(problem, res), lambda: _ours(problem, res, connectivity="extended")], repeats)
+    return [{**base, "status": ext.status.value, "cost": ext.cost, "total_time_s": t_ext,
+             "build_time_s": ext.stats.get("build_time_s"), "solve_time_s": ext.stats.get("search_time_s"),
+             "expanded": ext.stats.get("expanded"), "relaxations": ext.stats.get("generated"),
+             "time_ratio_vs_full": t_ext / t_full, "full_time_s": t_full,
+             "gap_to_dijkstra": ext.cost / full.cost - 1.0}]
 
 
 def _per_s(count: Any, seconds: Any) -> float | None:
@@ -358,7 +440,8 @@ def plot_scaling(rows: list[dict], path: Path) -> Path | None:
 
 def _format_grid(rows: list[dict]) -> str:
     fits = [r for r in rows if r.get("case") == "fit"]
-    rows = [r for r in rows if r.get("case") != "fit"]
+    plans = [r for r in rows if r.get("case") == PLAN_1DEG_CASE]
+    rows = [r for r in rows if r.get("case") not in ("fit", PLAN_1DEG_CASE)]
     lines = ["[grid] thesis-lift, 26-neighbour lattice: end to end (build + search / solve)",
              f"  {'case':<20} {'implementation':<28} {'total s':>8} {'build s':>8} {'solve s':>8} "
              f"{'peak MB':>8} {'expanded':>9} {'cost':>12}"]
@@ -377,6 +460,11 @@ def _format_grid(rows: list[dict]) -> str:
             ratio = _fmt(r.get("expansion_ratio_vs_dijkstra"))
             lines.append(f"    {r['case']}: {r['implementation']} expands {ratio}x fewer nodes than dijkstra, "
                          f"gap {_fmt(r.get('gap_to_dijkstra'))}")
+    for r in plans:
+        lines.append(f"  {r['case']}: solve {_fmt(r.get('total_time_s'))} s (build {_fmt(r.get('build_time_s'))} s "
+                     f"+ search {_fmt(r.get('solve_time_s'))} s), process {_fmt(r.get('wall_time_s'))} s, "
+                     f"peak RSS {_fmt(r.get('peak_rss_mb'))} MB, {_fmt(r.get('lattice_nodes'))} nodes, "
+                     f"{_fmt(r.get('relaxations_per_s'))} relaxations/s, {r.get('status')}")
     if fits:
         lines.append("  fitted exponent k of total time ~ nodes^k (log-log least squares over "
                      + ", ".join(f"{x:g}" for x in fits[0]["resolutions_deg"]) + " deg):")

@@ -7,7 +7,7 @@ import math
 from typing import Any
 
 from benchmarks.perf.common import _fmt
-from benchmarks.perf.grid import GRID_SCENARIO
+from benchmarks.perf.grid import EXTENDED_RESOLUTION_DEG, GRID_SCENARIO, PLAN_1DEG_CASE
 from benchmarks.perf.suite import SUITE_JOBS
 
 
@@ -48,15 +48,32 @@ def perf_targets(rows: list[dict]) -> list[dict]:
     nx5 = _find(rows, section="grid", case=g5, implementation="networkx") or {}
     md2 = _find(rows, section="grid", case=g2, implementation="liftbench-modified_dijkstra") or {}
     need2 = "needs the 2 deg lattice (not run with --quick)"
-    for ref, strict in (("scipy-shared", " (strict)"), ("scipy-dense", "")):
-        add("grid", f"dijkstra end to end vs {ref} @2deg{strict}", ours2.get(f"speedup_vs_{ref}"), ">=", 5.0,
+    for ref, strict, target in (("scipy-shared", " (strict)", 8.0), ("scipy-dense", "", 5.0)):
+        add("grid", f"dijkstra end to end vs {ref} @2deg{strict}", ours2.get(f"speedup_vs_{ref}"), ">=", target,
             f"ours {_fmt(ours2.get('total_time_s'))} s", need2)
-    add("grid", "dijkstra end to end vs networkx @5deg", ours5.get("speedup_vs_networkx"), ">=", 100.0,
+    add("grid", "dijkstra edge relaxations per second @2deg (M/s)",
+        None if ours2.get("relaxations_per_s") is None else ours2["relaxations_per_s"] / 1e6, ">=", 100.0,
+        f"{_fmt(ours2.get('relaxations'))} relaxations in {_fmt(ours2.get('solve_time_s'))} s", need2)
+    add("grid", "dijkstra end to end vs networkx @5deg", ours5.get("speedup_vs_networkx"), ">=", 200.0,
         f"ours {_fmt(ours5.get('total_time_s'))} s, networkx {_fmt(nx5.get('total_time_s'))} s",
         nx5.get("status") or "needs the 5 deg lattice (not run with --quick)")
     for ref, strict in (("scipy-shared", " (strict)"), ("scipy-dense", "")):
         add("grid", f"dijkstra peak memory / {ref} @2deg{strict}", ours2.get(f"memory_ratio_vs_{ref}"), "<=", 0.1,
             f"ours {_fmt(ours2.get('peak_mb'))} MB (tracemalloc)", need2)
+    p1 = _find(rows, section="grid", case=PLAN_1DEG_CASE) or {}
+    ok1 = p1.get("status") == "exact"
+    need1 = p1.get("status") or "needs the 1 deg plan (not run with --quick)"
+    detail1 = (f"build {_fmt(p1.get('build_time_s'))} s + search {_fmt(p1.get('solve_time_s'))} s, "
+               f"{_fmt(p1.get('lattice_nodes'))} nodes, process {_fmt(p1.get('wall_time_s'))} s")
+    add("grid", "liftbench plan thesis-lift dijkstra @1deg: solve time (s)", p1.get("total_time_s") if ok1 else None,
+        "<=", 8.0, detail1, need1)
+    add("grid", "liftbench plan thesis-lift dijkstra @1deg: peak RSS of the process (MB)",
+        p1.get("peak_rss_mb") if ok1 else None, "<=", 700.0, "ru_maxrss of the child process", need1)
+    ext = _find(rows, section="grid", case=f"{GRID_SCENARIO}@{EXTENDED_RESOLUTION_DEG:g}deg",
+                implementation="liftbench-dijkstra-extended") or {}
+    add("grid", "dijkstra extended stencil / full stencil time, same resolution", ext.get("time_ratio_vs_full"),
+        "<=", 3.0, f"{ext.get('case', '')}: {_fmt(ext.get('total_time_s'))} s", ext.get("status") or
+        f"needs connectivity='extended' and the {EXTENDED_RESOLUTION_DEG:g} deg lattice (not run with --quick)")
     add("grid", "modified_dijkstra expansions: dijkstra / modified @2deg", md2.get("expansion_ratio_vs_dijkstra"),
         ">=", 10.0, f"gap to dijkstra {_fmt(md2.get('gap_to_dijkstra'))}", need2)
 
@@ -64,7 +81,7 @@ def perf_targets(rows: list[dict]) -> list[dict]:
           and r.get("ratio") is not None and math.isfinite(r["ratio"])]
     worst = min(st, key=lambda r: r["ratio"]) if st else {}
     add("dynamics", "batched static_torques vs pinocchio gravity loop (worst batch)", worst.get("ratio"), ">=",
-        20.0, ("by batch: " + ", ".join(f"{r['size']:.0e} {r['ratio']:.3g}x" for r in st)) if st else "",
+        50.0, ("by batch: " + ", ".join(f"{r['size']:.0e} {r['ratio']:.3g}x" for r in st)) if st else "",
         "pinocchio not installed")
 
     for config in ("ompl-defaults", "k_nearest=False"):
