@@ -72,6 +72,16 @@ def build_threads() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+class _NodeRange:
+    """The node indices 0 .. N-1 of a whole build, sliced into index arrays chunk by chunk."""
+
+    def __init__(self, n: int) -> None:
+        self.size = int(n)
+
+    def __getitem__(self, s: slice) -> np.ndarray:
+        return np.arange(*s.indices(self.size), dtype=np.int64)
+
+
 class LatticeTimeout(Exception):
     """Raised inside a lattice build when the caller's deadline passes (planners turn it into a status)."""
 
@@ -208,7 +218,9 @@ class Lattice:
         """
         t0 = time.perf_counter()
         N = self.n_nodes
-        if nodes is None:
+        if nodes is None and not self.evaluated.any():
+            new = _NodeRange(N)  # a whole build: no array of N indices (8 bytes a node)
+        elif nodes is None:
             new = np.flatnonzero(self.evaluated == 0)
         else:
             nodes = np.unique(np.asarray(nodes, dtype=np.int64).reshape(-1))
@@ -222,7 +234,7 @@ class Lattice:
             self._alloc_margins()
         p = self.problem
         own_api = type(p).is_valid is Problem.is_valid and type(p).static_cost_rate is Problem.static_cost_rate
-        contiguous = bool(new[-1] - new[0] + 1 == new.size)  # e.g. a full build: slices, not fancy indexing
+        contiguous = isinstance(new, _NodeRange) or bool(new[-1] - new[0] + 1 == new.size)  # slices, not fancy indexing
 
         def chunk(a: int) -> None:
             if deadline is not None and time.perf_counter() > deadline:
@@ -244,7 +256,10 @@ class Lattice:
         else:
             for a in starts:
                 chunk(a)
-        self.evaluated[new] = 1
+        if isinstance(new, _NodeRange):
+            self.evaluated[:] = 1
+        else:
+            self.evaluated[new] = 1
         t_nodes = time.perf_counter() - t0
 
         full = new.size == N
@@ -277,6 +292,8 @@ class Lattice:
             is_new = np.zeros(1 if full else N, dtype=np.uint8)
             if not full:
                 is_new[new] = 1
+            if isinstance(new, _NodeRange):
+                new = np.arange(N, dtype=np.int64)
             ncert, npend = _edge_pass(new, is_new, full, shape, self.steps, self.dir_offset, forward,
                                       self.valid, self.evaluated, tm, tB, cm, cD, lip, use_clear,
                                       self.edge_bits, pend)

@@ -21,14 +21,18 @@ e.g. the numbering of the thesis's figure 2.3): the order is (key, index) everyw
 so results are reproducible.
 
 The per-node arrays are (g, rate) pairs (and h for A*), parent, state and heap positions:
-25 bytes per node for Dijkstra. The heap of (key, node) pairs starts small and doubles when
-full (OPEN is the search's frontier, a few percent of the nodes on the lattices measured:
-62 k entries at most for the 2.1 M-node thesis-lift lattice at 2 deg). The heap is 4-ary
-(measured, ``liftbench perf grid``: its sift-down is half as deep, and the children of a
-node share a cache line, which paid against the binary heap). The compiled function runs a
-bounded number of expansions and returns, so the Python wrapper checks the deadline every
-``chunk`` expansions, grows the heap when it is full, and resumes; compile time is paid by
-:func:`warmup` (numba ``cache=True`` keeps it on disk).
+25 bytes per node for Dijkstra; from ``COMPACT_NODES`` nodes on (the 1 deg lattice has 16 M)
+the rates are read from the graph's own array instead of a copy beside g, 17 bytes per node
+(about 10 % slower per relaxation in a side-by-side run, and 130 MB less at 1 deg). The heap
+of (key, node) pairs starts small and doubles when full: OPEN is the search's frontier, a
+few percent of the nodes (62 k entries at most on the 2.1 M-node thesis-lift lattice at
+2 deg). The heap is 4-ary: its sift-down is half as deep and a node's children share a
+cache line; on the 2 deg thesis-lift lattice it searched 10-25 % faster than the binary heap
+(the two kernels run interleaved, best of 4, on a shared machine).
+
+The compiled function runs a bounded number of expansions and returns, so the Python
+wrapper checks the deadline every ``chunk`` expansions, grows the heap when it is full, and
+resumes; compile time is paid by :func:`warmup` (numba ``cache=True`` keeps it on disk).
 """
 
 from __future__ import annotations
@@ -50,6 +54,7 @@ _HS, _EXP, _GEN, _REOP, _TRN, _TROV = 0, 1, 2, 3, 4, 5
 DEFAULT_CHUNK = 8192
 ARITY = 4  # children per heap node: half the depth of a binary heap (measured faster, see the module docstring)
 HEAP_START = 1 << 14  # initial heap capacity (entries); doubled when full
+COMPACT_NODES = 1 << 22  # from this many nodes on, the rates are read from the graph instead of copied
 
 
 @dataclass
@@ -196,7 +201,7 @@ def _push_start(start, start_cost, h, weight, nd, parent, state, hk, hv, pos, cn
     nd[start, 0] = start_cost
     k = start_cost
     if h is not None:
-        k = start_cost + weight * nd[start, 2]
+        k = start_cost + weight * nd[start, nd.shape[1] - 1]
     parent[start] = -1
     state[start] = OPEN
     hk[0] = k
@@ -206,7 +211,7 @@ def _push_start(start, start_cost, h, weight, nd, parent, state, hk, hv, pos, cn
 
 
 @njit(cache=True)
-def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
+def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
          parent, state, hk, hv, pos, cnt, goal, max_exp, trace, reopen):
     """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done, 3 heap full.
 
@@ -214,15 +219,18 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
     there is room for all of the node's children, and the caller grows it and calls again.
 
     ``nd[v] = (g[v], rate[v])``, or ``(g[v], rate[v], h[v])`` with a heuristic (``h`` is then
-    the caller's array, used as a flag), side by side, so a relaxation touches one cache
-    line per neighbour. The heap holds (key, node) pairs inline (hk, hv) with pos[node] its slot,
-    so comparisons read contiguous memory; key = g, or g + weight * h with a heuristic.
+    the caller's array, used as a flag), side by side, so a relaxation touches one cache line
+    per neighbour; with ``rate`` given (the graph's array, for lattices of ``COMPACT_NODES`` and
+    more) the rates are not copied and ``nd[v] = (g[v][, h[v]])``. The heap holds (key, node)
+    pairs inline (hk, hv) with pos[node] its slot, so comparisons read contiguous memory; key =
+    g, or g + weight * h with a heuristic.
     ``reopen``: put a CLOSED node back on OPEN when a cheaper cost arrives (thesis step 3b);
     when False, CLOSED nodes are final (weighted A* without re-expansions).
     ``trace`` is None or the tuple
     (sel, nchild, child, child_g, snap_state, snap_g, snap_parent, snap_close, closeseq).
     """
     nbytes = bits.shape[1]
+    hcol = nd.shape[1] - 1  # h is the last column when there is one
     hs = cnt[_HS]
     expanded = cnt[_EXP]
     generated = cnt[_GEN]
@@ -263,7 +271,10 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
             code = _FOUND
             break
         gv = nd[v, 0]
-        rv = nd[v, 1]
+        if rate is None:
+            rv = nd[v, 1]
+        else:
+            rv = rate[v]
         for byte in range(nbytes):
             b8 = bits[v, byte]
             d = byte * 8
@@ -276,7 +287,11 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
                             ok = False
                     if ok:
                         generated += 1
-                        ng = gv + 0.5 * (rv + nd[u, 1]) * dir_len[d]
+                        if rate is None:
+                            ru = nd[u, 1]
+                        else:
+                            ru = rate[u]
+                        ng = gv + 0.5 * (rv + ru) * dir_len[d]
                         if trace is not None:
                             if t >= 0:
                                 kk = trace[1][t]
@@ -287,7 +302,7 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
                             ku = ng
                             push = True
                             if h is not None:
-                                hu = nd[u, 2]
+                                hu = nd[u, hcol]
                                 if hu == np.inf:
                                     push = False  # the relaxation proves u cannot reach the goal
                                 ku = ng + weight * hu
@@ -387,9 +402,12 @@ def search(
     N = graph.n_nodes
     if not (0 <= start < N) or goal >= N:
         raise ValueError(f"start {start} / goal {goal} outside the graph of {N} nodes")
-    nd = np.empty((N, 2 if heuristic is None else 3))
+    compact = N >= COMPACT_NODES
+    nd = np.empty((N, (1 if compact else 2) + (heuristic is not None)))
     nd[:, 0] = np.inf
-    nd[:, 1] = graph.rate
+    rate = graph.rate if compact else None
+    if not compact:
+        nd[:, 1] = graph.rate
     g = nd[:, 0]
     parent = np.full(N, -1, dtype=np.int32)
     state = np.zeros(N, dtype=np.uint8)
@@ -405,7 +423,7 @@ def search(
             raise ValueError(f"heuristic must have shape ({N},), got {h.shape}")
         if np.any(h < 0) or np.any(np.isnan(h)):
             raise ValueError("heuristic values must be >= 0 (inf allowed)")
-        nd[:, 2] = h
+        nd[:, -1] = h
     al = None
     if allowed is not None:
         al = np.ascontiguousarray(allowed, dtype=np.uint8)
@@ -444,7 +462,7 @@ def search(
                 status = "limit"
                 break
             step = min(step, left)
-        code = _run(nd, graph.edge_bits, graph.dir_offset, graph.dir_length, h, w, al, rk,
+        code = _run(nd, rate, graph.edge_bits, graph.dir_offset, graph.dir_length, h, w, al, rk,
                     parent, state, hk, hv, pos, cnt, int(goal), step, tr, bool(reopen))
         if code == _FOUND:
             status = "found"
@@ -541,17 +559,24 @@ def warmup() -> float:
 
     Call once before timing planners, so that JIT compilation is not counted as planning time.
     """
+    global COMPACT_NODES
     t0 = time.perf_counter()
     gr = tiny_grid_graph((3, 3, 3))
     N = gr.n_nodes
     h = np.zeros(N)
     allowed = np.ones(N, np.uint8)
-    search(gr, 0, N - 1)
-    search(gr, 0, N - 1, heuristic=h)
-    search(gr, 0, N - 1, heuristic=h, weight=2.0, reopen=False)
-    search(gr, 0, N - 1, allowed=allowed)
-    search(gr, 0, N - 1, heuristic=h, allowed=allowed)
-    search(gr, 0, -1)
+    limit = COMPACT_NODES
+    try:
+        for compact_from in (limit, 0):  # both layouts: rates copied and rates read from the graph
+            COMPACT_NODES = compact_from
+            search(gr, 0, N - 1)
+            search(gr, 0, N - 1, heuristic=h)
+            search(gr, 0, N - 1, heuristic=h, weight=2.0, reopen=False)
+            search(gr, 0, N - 1, allowed=allowed)
+            search(gr, 0, N - 1, heuristic=h, allowed=allowed)
+            search(gr, 0, -1)
+    finally:
+        COMPACT_NODES = limit
     g2 = tiny_grid_graph((3, 3))
     search(g2, 0, 8, trace=True, rank=np.arange(9))
     search(g2, 0, 8, trace=True)
