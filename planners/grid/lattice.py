@@ -276,13 +276,14 @@ class Lattice:
         if full and lip:
             # nodes whose margins exceed half the largest bound of any direction: an edge
             # between two of them is certified without looking at its direction (vectorised)
-            safe = self.valid.astype(bool) & np.all(tm > 0.5 * tB.max(axis=0), axis=1)
-            if use_clear:
-                safe &= np.all(cm > 0.5 * cD.max(axis=0), axis=1)
+            # (compiled, node by node: no (N, n) temporaries at 16 M nodes)
+            safe = _safe_nodes(self.valid, tm, 0.5 * tB.max(axis=0), cm, 0.5 * cD.max(axis=0), use_clear,
+                               np.empty(N, np.bool_))
             ncert = _certify_safe_pairs(self, safe, forward)
-            unsafe = (self.valid.astype(bool) & ~safe)
+            np.logical_not(safe, out=safe)
+            unsafe = np.logical_and(self.valid.view(np.bool_), safe, out=safe)  # valid and not safe, in place
             todo = np.flatnonzero(unsafe)
-            is_new = unsafe.astype(np.uint8)
+            is_new = unsafe.view(np.uint8)
             del safe, unsafe
             nc, npend = _edge_pass(todo, is_new, False, shape, self.steps, self.dir_offset, forward,
                                    self.valid, self.evaluated, tm, tB, cm, cD, lip, use_clear,
@@ -506,6 +507,25 @@ def _node_configs(idx, shape, q_lo, delta, out):
             c = r % shape[a]
             r //= shape[a]
             out[i, a] = q_lo[a] + np.float64(c) * delta
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _safe_nodes(valid, tmarg, tlim, cmarg, clim, use_clear, out):
+    """out[v] = valid[v] and every torque margin > tlim (and every clearance > clim); (N,) bool."""
+    for v in range(valid.shape[0]):
+        ok = valid[v] != 0
+        if ok:
+            for i in range(tlim.shape[0]):
+                if not (np.float64(tmarg[v, i]) > tlim[i]):
+                    ok = False
+                    break
+        if ok and use_clear:
+            for i in range(clim.shape[0]):
+                if not (np.float64(cmarg[v, i]) > clim[i]):
+                    ok = False
+                    break
+        out[v] = ok
     return out
 
 
@@ -746,3 +766,4 @@ def warmup_helpers() -> None:
     mark_boxes(shape, np.zeros((1, 2), np.int64), 1, np.zeros(N, np.uint8))
     _node_configs(todo, shape, np.zeros(2), 0.1, np.empty((N, 2)))
     _round_down_into(np.zeros((N, 2)), f32)
+    _safe_nodes(valid, f32, np.zeros(2), f32, np.zeros(2), True, np.empty(N, np.bool_))
