@@ -104,3 +104,12 @@ def poly_cos_array(x: np.ndarray, out: np.ndarray) -> np.ndarray:  # pragma: no 
     for i in range(x.shape[0]):
         out[i] = poly_cos(x[i])
     return out
+
+
+def warmup() -> None:
+    """Compile (or load from numba's cache) both static-torque variants and the cosine."""
+    q = np.zeros((1, 1))
+    k = np.ones(1)
+    _static_serial(q, k, np.empty_like(q))
+    _static_parallel(q, k, np.empty_like(q))
+    poly_cos_array(np.zeros(1), np.empty(1))

@@ -18,8 +18,9 @@ scipy: every stored edge / solve time, since its Dijkstra settles every reachabl
 and ``astar`` / ``modified_dijkstra`` expansions and gaps against ``dijkstra``. Case
 ``thesis-lift@1deg plan`` (not with ``--quick``) runs ``liftbench plan thesis-lift --planner
 dijkstra --set resolution_deg=1`` in a child process, as a user would, and reports the plan's
-solve time (lattice build + search) and the child's peak resident memory (``ru_maxrss``: the
-whole process, imports and libraries included). Rows of case
+solve time (lattice build + search) and the child's peak resident memory (``VmHWM``: the
+whole process, imports and libraries included; not ``ru_maxrss``, which on Linux starts from
+the parent's resident size at fork). Rows of case
 ``fit`` give the exponent k of total time ~ c * nodes^k per implementation (log-log least
 squares over the resolutions it finished).
 """
@@ -223,7 +224,10 @@ with contextlib.redirect_stdout(buf):
 wall = time.perf_counter() - t0
 plan = json.loads(buf.getvalue())
 st = plan.get("stats", {})
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+try:  # VmHWM: this process's own high-water mark (ru_maxrss keeps the parent's RSS at fork)
+    peak = int(open("/proc/self/status").read().split("VmHWM:")[1].split()[0]) / 1024
+except (OSError, IndexError, ValueError):
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 print(json.dumps({"rc": rc, "wall_time_s": wall, "peak_rss_mb": peak,
                   "status": plan.get("status"), "cost": plan.get("cost"),
                   **{k: st.get(k) for k in ("solve_time_s", "build_time_s", "search_time_s", "lattice_nodes",

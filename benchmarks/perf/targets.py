@@ -68,7 +68,7 @@ def perf_targets(rows: list[dict]) -> list[dict]:
     add("grid", "liftbench plan thesis-lift dijkstra @1deg: solve time (s)", p1.get("total_time_s") if ok1 else None,
         "<=", 8.0, detail1, need1)
     add("grid", "liftbench plan thesis-lift dijkstra @1deg: peak RSS of the process (MB)",
-        p1.get("peak_rss_mb") if ok1 else None, "<=", 700.0, "ru_maxrss of the child process", need1)
+        p1.get("peak_rss_mb") if ok1 else None, "<=", 700.0, "VmHWM of the child process", need1)
     ext = _find(rows, section="grid", case=f"{GRID_SCENARIO}@{EXTENDED_RESOLUTION_DEG:g}deg",
                 implementation="liftbench-dijkstra-extended") or {}
     add("grid", "dijkstra extended stencil / full stencil time, same resolution", ext.get("time_ratio_vs_full"),

@@ -743,6 +743,9 @@ def warmup() -> float:
 
 def warmup_helpers() -> None:
     """Compile the lattice's numba helpers on a tiny input (part of :func:`warmup`)."""
+    from dynamics._kernels import warmup as torque_warmup
+
+    torque_warmup()  # node evaluation and motion checks: the static torques, serial and parallel
     shape = np.array([3, 3], dtype=np.int64)
     steps = direction_steps(2)
     offs = steps @ np.array([3, 1])
