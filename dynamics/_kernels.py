@@ -29,7 +29,11 @@ _S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.9841
 _S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
 
 BLOCK = 256  # configurations per block: the cosines of a block run over contiguous scratch arrays
-PARALLEL_MIN = 1 << 16  # batches at least this large are split over the cores (prange)
+# Batches of at least this many rows are split over the cores (prange); None: never. Off by default:
+# measured on the 2-core VM (``liftbench perf dynamics``), the parallel variant was 1.4-2x faster on a
+# quiet machine but 5-10x slower when other processes shared the cores (the runner's --jobs 2 workers
+# alone would oversubscribe them), while the serial kernel keeps ~100 M configurations/s.
+PARALLEL_MIN: int | None = None
 
 
 @numba.njit(cache=True, inline="always")
@@ -91,9 +95,9 @@ def static_torques_kernel(q: np.ndarray, k: np.ndarray, out: np.ndarray) -> np.n
     """tau_i = sum_{j >= i} k_j cos(q_1 + ... + q_j) for each row of q (m, n) float64 C-contiguous; writes out (m, n).
 
     Every row is computed by the same operations whichever variant runs, so the serial and
-    the parallel (``PARALLEL_MIN`` rows and more) results are identical.
+    the parallel (``PARALLEL_MIN`` rows and more, when set) results are identical.
     """
-    if q.shape[0] >= PARALLEL_MIN:
+    if PARALLEL_MIN is not None and q.shape[0] >= PARALLEL_MIN:
         return _static_parallel(q, k, out)
     return _static_serial(q, k, out)
 

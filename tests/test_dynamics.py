@@ -238,12 +238,14 @@ def test_polynomial_cosine_within_one_ulp_of_libm():
     assert np.max(np.abs(ours - ref) / np.spacing(np.abs(ref))) <= 1.0
 
 
-def test_parallel_static_torques_equal_serial_exactly():
-    from dynamics._kernels import PARALLEL_MIN, _static_parallel, _static_serial
+def test_parallel_static_torques_equal_serial_exactly(monkeypatch):
+    from dynamics import _kernels
+    from dynamics._kernels import _static_parallel, _static_serial
 
+    monkeypatch.setattr(_kernels, "PARALLEL_MIN", 1 << 12)
     rng = np.random.default_rng(8)
     arm = random_arm(rng, 3)
-    q = rng.uniform(-np.pi, np.pi, (PARALLEL_MIN + 300, 3))
+    q = rng.uniform(-np.pi, np.pi, ((1 << 16) + 300, 3))
     k = arm.gravity_coefficients()
     a = _static_serial(q, k, np.empty_like(q))
     b = _static_parallel(q, k, np.empty_like(q))
