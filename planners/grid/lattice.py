@@ -38,13 +38,18 @@ the bounds are inflated by a relative 1e-9, so rounding cannot make the test uns
 Problems whose validity functions are overridden (test doubles) or obstacles of other
 kinds fall back to ``edge_check="dense"``.
 
-Nodes can also be evaluated lazily, for a region only (:meth:`Lattice.evaluate`), which
-is how ``modified_dijkstra`` builds its corridor without touching the rest of the lattice.
+A full build evaluates its nodes in chunks on one thread per core (:func:`build_threads`):
+each chunk writes only its own nodes' entries with the same operations as the serial build,
+so the result is the same bit for bit (tested). Nodes can also be evaluated lazily, for a
+region only (:meth:`Lattice.evaluate`), which is how ``modified_dijkstra`` builds its
+corridor without touching the rest of the lattice.
 """
 
 from __future__ import annotations
 
+import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -63,7 +68,25 @@ MAX_LATTICE_NODES = 400_000_000
 MEMORY_LIMIT_BYTES = 8 * 2**30
 NODE_CHUNK = 1 << 15  # nodes per batched call of the problem's functions
 PAIR_CHUNK = 1 << 16  # edges per batched motion_valid call
+BUILD_THREADS: int | None = None  # None: one thread per available core (1: the serial build)
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
+
+
+def build_threads() -> int:
+    """Threads for a build's node evaluation: :data:`BUILD_THREADS`, or the cores this process may use."""
+    if BUILD_THREADS is not None:
+        return max(1, int(BUILD_THREADS))
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+class _NodeRange:
+    """The node indices 0 .. N-1 of a whole build, sliced into index arrays chunk by chunk."""
+
+    def __init__(self, n: int) -> None:
+        self.size = int(n)
+
+    def __getitem__(self, s: slice) -> np.ndarray:
+        return np.arange(*s.indices(self.size), dtype=np.int64)
 
 
 class LatticeTimeout(Exception):
@@ -203,8 +226,14 @@ class Lattice:
         return c @ self.strides
 
     def config(self, idx: np.ndarray) -> np.ndarray:
-        """Joint configurations of node indices, rad; (...,) -> (..., n)."""
-        return self.q_lo + self.coords(idx) * self.resolution_rad
+        """Joint configurations of node indices, rad; (...,) -> (..., n): q = q_lo + k * delta."""
+        idx = np.asarray(idx, dtype=np.int64)
+        flat = np.ascontiguousarray(idx.reshape(-1))
+        if flat.size and (flat.min() < 0 or flat.max() >= self.n_nodes):
+            raise ValueError("node index outside the lattice")
+        out = _node_configs(flat, np.asarray(self.shape, dtype=np.int64), self.q_lo, float(self.resolution_rad),
+                            np.empty((flat.size, self.n)))
+        return out.reshape(*idx.shape, self.n)
 
     def graph(self) -> StrideGraph:
         """The stride graph the search kernel runs on (shares this lattice's arrays)."""
@@ -243,7 +272,9 @@ class Lattice:
         """
         t0 = time.perf_counter()
         N = self.n_nodes
-        if nodes is None:
+        if nodes is None and not self.evaluated.any():
+            new = _NodeRange(N)  # a whole build: no array of N indices (8 bytes a node)
+        elif nodes is None:
             new = np.flatnonzero(self.evaluated == 0)
         else:
             nodes = np.unique(np.asarray(nodes, dtype=np.int64).reshape(-1))
@@ -257,29 +288,32 @@ class Lattice:
             self._alloc_margins()
         p = self.problem
         own_api = type(p).is_valid is Problem.is_valid and type(p).static_cost_rate is Problem.static_cost_rate
-        contiguous = bool(new[-1] - new[0] + 1 == new.size)  # e.g. a full build: slices, not fancy indexing
-        for a in range(0, new.size, NODE_CHUNK):
+        contiguous = isinstance(new, _NodeRange) or bool(new[-1] - new[0] + 1 == new.size)  # slices, not fancy indexing
+
+        def chunk(a: int) -> None:
             if deadline is not None and time.perf_counter() > deadline:
                 raise LatticeTimeout
-            idx = new[a:a + NODE_CHUNK]
-            q = self.config(idx)
-            if contiguous:
-                idx = slice(int(idx[0]), int(idx[-1]) + 1)
-            tau = p.arm.static_torques(q)
-            clear = p.link_clearances(q, depth=False) if (p.obstacles and (lip or own_api)) else None
-            if own_api:  # torques and clearances once per node, for validity, rate and margins alike
-                ok = np.asarray(p.valid_from(q, tau, clear), dtype=bool)
-                rate = p.cost_rate_from(tau)
-            else:  # a Problem subclass with its own validity or cost: ask it
-                ok = np.asarray(p.is_valid(q), dtype=bool)
-                rate = p.static_cost_rate(q)
-            self.valid[idx] = ok
-            self.rate[idx] = np.where(ok, rate, 0.0)
-            if lip:
-                self._tmarg[idx] = _round_down_f32(p.tau_max - np.abs(tau))
-                if self._cmarg is not None:
-                    self._cmarg[idx] = _round_down_f32(clear)
-        self.evaluated[new] = 1
+            self._evaluate_chunk(new[a:a + NODE_CHUNK], contiguous, lip, own_api)
+
+        starts = range(0, new.size, NODE_CHUNK)
+        threads = min(build_threads(), len(starts) // 2) if own_api else 1
+        if threads > 1:  # chunks are independent and numpy / the torque kernel release the GIL
+            with ThreadPoolExecutor(threads) as pool:
+                futures = [pool.submit(chunk, a) for a in starts]
+                try:
+                    for f in futures:
+                        f.result()
+                except BaseException:
+                    for f in futures:
+                        f.cancel()
+                    raise
+        else:
+            for a in starts:
+                chunk(a)
+        if isinstance(new, _NodeRange):
+            self.evaluated[:] = 1
+        else:
+            self.evaluated[new] = 1
         t_nodes = time.perf_counter() - t0
 
         full = new.size == N
@@ -296,13 +330,14 @@ class Lattice:
         if full and lip:
             # nodes whose margins exceed half the largest bound of any direction: an edge
             # between two of them is certified without looking at its direction (vectorised)
-            safe = self.valid.astype(bool) & np.all(tm > 0.5 * tB.max(axis=0), axis=1)
-            if use_clear:
-                safe &= np.all(cm > 0.5 * cD.max(axis=0), axis=1)
+            # (compiled, node by node: no (N, n) temporaries at 16 M nodes)
+            safe = _safe_nodes(self.valid, tm, 0.5 * tB.max(axis=0), cm, 0.5 * cD.max(axis=0), use_clear,
+                               np.empty(N, np.bool_))
             ncert = certify_safe_pairs(self, safe, forward)
-            unsafe = (self.valid.astype(bool) & ~safe)
+            np.logical_not(safe, out=safe)
+            unsafe = np.logical_and(self.valid.view(np.bool_), safe, out=safe)  # valid and not safe, in place
             todo = np.flatnonzero(unsafe)
-            is_new = unsafe.astype(np.uint8)
+            is_new = unsafe.view(np.uint8)
             del safe, unsafe
             nc, npend = _edge_pass(todo, is_new, False, shape, self.steps, self.dir_offset, forward,
                                    self.valid, self.evaluated, tm, tB, cm, cD, lip, use_clear,
@@ -312,6 +347,8 @@ class Lattice:
             is_new = np.zeros(1 if full else N, dtype=np.uint8)
             if not full:
                 is_new[new] = 1
+            if isinstance(new, _NodeRange):
+                new = np.arange(N, dtype=np.int64)
             ncert, npend = _edge_pass(new, is_new, full, shape, self.steps, self.dir_offset, forward,
                                       self.valid, self.evaluated, tm, tB, cm, cD, lip, use_clear,
                                       self.edge_bits, pend)
@@ -335,6 +372,27 @@ class Lattice:
         st["edges_dense_valid"] = st.get("edges_dense_valid", 0) + ndense_ok
         st["node_time_s"] = st.get("node_time_s", 0.0) + t_nodes
         st["build_time_s"] = st.get("build_time_s", 0.0) + time.perf_counter() - t0
+
+    def _evaluate_chunk(self, idx: np.ndarray, contiguous: bool, lip: bool, own_api: bool) -> None:
+        """Node data of the nodes ``idx`` (sorted; a range when ``contiguous``): writes only their entries."""
+        p = self.problem
+        q = self.config(idx)
+        if contiguous:
+            idx = slice(int(idx[0]), int(idx[-1]) + 1)
+        tau = p.arm.static_torques(q)
+        clear = p.link_clearances(q, depth=False) if (p.obstacles and (lip or own_api)) else None
+        if own_api:  # torques and clearances once per node, for validity, rate and margins alike
+            ok = np.asarray(p.valid_from(q, tau, clear), dtype=bool)
+            rate = p.cost_rate_from(tau)
+        else:  # a Problem subclass with its own validity or cost: ask it
+            ok = np.asarray(p.is_valid(q), dtype=bool)
+            rate = p.static_cost_rate(q)
+        self.valid[idx] = ok
+        self.rate[idx] = np.where(ok, rate, 0.0)
+        if lip:
+            _store_round_down(self._tmarg, idx, p.tau_max - np.abs(tau))
+            if self._cmarg is not None:
+                _store_round_down(self._cmarg, idx, clear)
 
     def _alloc_margins(self) -> None:
         p = self.problem
@@ -481,6 +539,15 @@ def certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> i
     return count
 
 
+def _store_round_down(dest: np.ndarray, idx: slice | np.ndarray, x: np.ndarray) -> None:
+    """dest[idx] = x as float32 rounded toward -inf (:func:`_round_down_f32`, compiled for a slice)."""
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if isinstance(idx, slice):
+        _round_down_into(x, dest[idx])
+    else:
+        dest[idx] = _round_down_into(x, np.empty(x.shape, np.float32))
+
+
 def _round_down_f32(x: np.ndarray) -> np.ndarray:
     """float32 values <= x (round toward -inf), so margins never grow by rounding."""
     x = np.asarray(x, dtype=np.float64)
@@ -489,6 +556,50 @@ def _round_down_f32(x: np.ndarray) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- compiled helpers
+
+
+@njit(cache=True, nogil=True)
+def _node_configs(idx, shape, q_lo, delta, out):
+    """out[i] = q_lo + k(idx[i]) * delta, k the C-order coordinates of the node index; (m,) -> (m, n)."""
+    n = shape.shape[0]
+    for i in range(idx.shape[0]):
+        r = idx[i]
+        for a in range(n - 1, -1, -1):
+            c = r % shape[a]
+            r //= shape[a]
+            out[i, a] = q_lo[a] + np.float64(c) * delta
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _safe_nodes(valid, tmarg, tlim, cmarg, clim, use_clear, out):
+    """out[v] = valid[v] and every torque margin > tlim (and every clearance > clim); (N,) bool."""
+    for v in range(valid.shape[0]):
+        ok = valid[v] != 0
+        if ok:
+            for i in range(tlim.shape[0]):
+                if not (np.float64(tmarg[v, i]) > tlim[i]):
+                    ok = False
+                    break
+        if ok and use_clear:
+            for i in range(clim.shape[0]):
+                if not (np.float64(cmarg[v, i]) > clim[i]):
+                    ok = False
+                    break
+        out[v] = ok
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _round_down_into(x, out):
+    """out = float32 values <= x (round toward -inf), elementwise over (m, n); returns out."""
+    for i in range(x.shape[0]):
+        for j in range(x.shape[1]):
+            y = np.float32(x[i, j])
+            if np.float64(y) > x[i, j]:
+                y = np.nextafter(y, np.float32(-np.inf))
+            out[i, j] = y
+    return out
 
 
 @njit(cache=True)
@@ -697,6 +808,9 @@ def warmup() -> float:
 
 def warmup_helpers() -> None:
     """Compile the lattice's numba helpers on a tiny input (part of :func:`warmup`)."""
+    from dynamics._kernels import warmup as torque_warmup
+
+    torque_warmup()  # node evaluation and motion checks: the static torques, serial and parallel
     shape = np.array([3, 3], dtype=np.int64)
     steps = direction_steps(2)
     offs = steps @ np.array([3, 1])
@@ -718,3 +832,6 @@ def warmup_helpers() -> None:
     abstract_bits(bits, valid, shape, steps, np.array([3, 1]), np.array([1, 3]), np.zeros(9, np.int64) - 1,
                   np.zeros((3, 1), np.uint8))
     mark_boxes(shape, np.zeros((1, 2), np.int64), 1, np.zeros(N, np.uint8))
+    _node_configs(todo, shape, np.zeros(2), 0.1, np.empty((N, 2)))
+    _round_down_into(np.zeros((N, 2)), f32)
+    _safe_nodes(valid, f32, np.zeros(2), f32, np.zeros(2), True, np.empty(N, np.bool_))

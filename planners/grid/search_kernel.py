@@ -13,7 +13,7 @@ adjacency list. The cost of the edge v -> v + dir_offset[d] is the trapezoid
 static cost along the edge. The thesis's 2-D grid is the special case
 rate = 1, dir_length = 1 (every step costs 1, diagonals included).
 
-The search is the thesis's (sec. 2.2, steps 1-4): OPEN is a binary heap, CLOSE the
+The search is the thesis's (sec. 2.2, steps 1-4): OPEN is a 4-ary heap, CLOSE the
 nodes marked closed; the node with the smallest key is selected, its children's
 costs are computed, a child already OPEN keeps the smaller cost (3a), a CLOSED child
 that gets a cheaper cost is re-opened (3b), a new child is added (3c); the search
@@ -22,9 +22,18 @@ g + weight * h for (weighted) A*. Ties are broken by node index (or by a given r
 e.g. the numbering of the thesis's figure 2.3): the order is (key, index) everywhere,
 so results are reproducible.
 
-Every array is O(nodes): (g, rate) pairs, parent, state, the heap of (key, node) pairs and
-heap positions (and h for A*). The compiled function runs a bounded number of expansions and
-returns, so the Python wrapper checks the deadline every ``chunk`` expansions and
+The per-node arrays are (g, rate) pairs (and h for A*), parent, state and heap positions:
+25 bytes per node for Dijkstra; from ``COMPACT_NODES`` nodes on (the 1 deg lattice has 16 M)
+the rates are read from the graph's own array instead of a copy beside g, 17 bytes per node
+(about 10 % slower per relaxation in a side-by-side run, and 130 MB less at 1 deg). The heap
+of (key, node) pairs starts small and doubles when full: OPEN is the search's frontier, a
+few percent of the nodes (62 k entries at most on the 2.1 M-node thesis-lift lattice at
+2 deg). The heap is 4-ary: its sift-down is half as deep and a node's children share a
+cache line; on the 2 deg thesis-lift lattice it searched 10-25 % faster than the binary heap
+(the two kernels run interleaved, best of 4, on a shared machine).
+
+The compiled function runs a bounded number of expansions and returns, so the Python
+wrapper checks the deadline every ``chunk`` expansions, grows the heap when it is full, and
 resumes; compile time is paid by :func:`warmup` (numba ``cache=True`` keeps it on disk).
 """
 
@@ -42,11 +51,14 @@ from planners.grid.exact_edges import edge_cost, node_features
 # node states
 NEW, OPEN, CLOSED = 0, 1, 2
 # return codes of the compiled chunk
-_FOUND, _EXHAUSTED, _CHUNK_DONE = 0, 1, 2
+_FOUND, _EXHAUSTED, _CHUNK_DONE, _HEAP_FULL = 0, 1, 2, 3
 # counters layout
 _HS, _EXP, _GEN, _REOP, _TRN, _TROV = 0, 1, 2, 3, 4, 5
 
 DEFAULT_CHUNK = 8192
+ARITY = 4  # children per heap node: half the depth of a binary heap (measured faster, see the module docstring)
+HEAP_START = 1 << 14  # initial heap capacity (entries); doubled when full
+COMPACT_NODES = 1 << 22  # from this many nodes on, the rates are read from the graph instead of copied
 
 
 @dataclass
@@ -106,7 +118,7 @@ class SearchResult:
         generated: children produced (edges relaxed, allowed neighbours only).
         reopened: CLOSED nodes put back on OPEN with a cheaper cost (thesis step 3b).
         search_time_s: wall seconds inside the search.
-        search_bytes: bytes of the search's own O(N) arrays.
+        search_bytes: bytes of the search's own arrays (per-node arrays and the heap's final capacity).
         g: (N,) cost-to-come (inf where never reached); state: (N,) 0 new, 1 open, 2 closed;
         parent: (N,) int32 (-1 none).
         trace: for tiny graphs, one dict per expansion (see :func:`search`).
@@ -153,7 +165,7 @@ def _less(ka, va, kb, vb, rank):
 def _sift_up(hk, hv, pos, rank, i, k, v):
     """Move the hole at i up until (k, v) fits, then place it there."""
     while i > 0:
-        p = (i - 1) >> 1
+        p = (i - 1) // ARITY
         if _less(k, v, hk[p], hv[p], rank):
             hk[i] = hk[p]
             hv[i] = hv[p]
@@ -170,15 +182,21 @@ def _sift_up(hk, hv, pos, rank, i, k, v):
 def _sift_down(hk, hv, pos, rank, i, size, k, v):
     """Move the hole at i down until (k, v) fits, then place it there."""
     while True:
-        c = 2 * i + 1
+        c = ARITY * i + 1
         if c >= size:
             break
-        if c + 1 < size and _less(hk[c + 1], hv[c + 1], hk[c], hv[c], rank):
-            c += 1
-        if _less(hk[c], hv[c], k, v, rank):
-            hk[i] = hk[c]
-            hv[i] = hv[c]
-            pos[hv[i]] = i
+        bk = hk[c]
+        bv = hv[c]
+        e = min(c + ARITY, size)
+        for cc in range(c + 1, e):
+            if _less(hk[cc], hv[cc], bk, bv, rank):
+                c = cc
+                bk = hk[cc]
+                bv = hv[cc]
+        if _less(bk, bv, k, v, rank):
+            hk[i] = bk
+            hv[i] = bv
+            pos[bv] = i
             i = c
         else:
             break
@@ -192,7 +210,7 @@ def _push_start(start, start_cost, h, weight, nd, parent, state, hk, hv, pos, cn
     nd[start, 0] = start_cost
     k = start_cost
     if h is not None:
-        k = start_cost + weight * nd[start, 2]
+        k = start_cost + weight * nd[start, nd.shape[1] - 1]
     parent[start] = -1
     state[start] = OPEN
     hk[0] = k
@@ -208,14 +226,14 @@ def _push_sources(starts, costs, h, weight, nd, parent, state, hk, hv, pos, cnt,
         v = starts[i]
         c = costs[i]
         if h is not None:
-            if nd[v, 2] == np.inf:
+            if nd[v, nd.shape[1] - 1] == np.inf:
                 continue
         if not (c < nd[v, 0]):
             continue
         nd[v, 0] = c
         k = c
         if h is not None:
-            k = c + weight * nd[v, 2]
+            k = c + weight * nd[v, nd.shape[1] - 1]
         parent[v] = -1
         if state[v] == OPEN:
             _sift_up(hk, hv, pos, rank, pos[v], k, v)
@@ -227,9 +245,12 @@ def _push_sources(starts, costs, h, weight, nd, parent, state, hk, hv, pos, cnt,
 
 
 @njit(cache=True)
-def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
+def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
          parent, state, hk, hv, pos, cnt, goal, max_exp, trace, reopen, goal_cost=None, best=None, exact=None):
-    """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done.
+    """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done, 3 heap full.
+
+    The heap (hk, hv) may be shorter than N: before each expansion the kernel returns 3 unless
+    there is room for all of the node's children, and the caller grows it and calls again.
 
     ``goal_cost`` (N,) (inf for non-goal nodes) and ``best`` [cost, node] (2,) give a virtual goal
     joined to every goal node v by an edge of cost goal_cost[v]: selecting a goal node offers
@@ -237,9 +258,11 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
     offer is no more than the smallest key on OPEN, as if the virtual goal had been selected.
 
     ``nd[v] = (g[v], rate[v])``, or ``(g[v], rate[v], h[v])`` with a heuristic (``h`` is then
-    the caller's array, used as a flag), side by side, so a relaxation touches one cache
-    line per neighbour. The heap holds (key, node) pairs inline (hk, hv) with pos[node] its slot,
-    so comparisons read contiguous memory; key = g, or g + weight * h with a heuristic.
+    the caller's array, used as a flag), side by side, so a relaxation touches one cache line
+    per neighbour; with ``rate`` given (the graph's array, for lattices of ``COMPACT_NODES`` and
+    more) the rates are not copied and ``nd[v] = (g[v][, h[v]])``. The heap holds (key, node)
+    pairs inline (hk, hv) with pos[node] its slot, so comparisons read contiguous memory; key =
+    g, or g + weight * h with a heuristic.
     ``reopen``: put a CLOSED node back on OPEN when a cheaper cost arrives (thesis step 3b);
     when False, CLOSED nodes are final (weighted A* without re-expansions).
     ``exact``: None, or an exact edge model (cost of v -> u in closed form, see StrideGraph).
@@ -247,12 +270,14 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
     (sel, nchild, child, child_g, snap_state, snap_g, snap_parent, snap_close, closeseq).
     """
     nbytes = bits.shape[1]
+    hcol = nd.shape[1] - 1  # h is the last column when there is one
     hs = cnt[_HS]
     expanded = cnt[_EXP]
     generated = cnt[_GEN]
     reopened = cnt[_REOP]
     done = 0
     code = _EXHAUSTED
+    cap = hk.shape[0] - bits.shape[1] * 8  # room for every child of the next node
     while hs > 0:
         if done >= max_exp:
             code = _CHUNK_DONE
@@ -261,6 +286,9 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
             if best[0] <= hk[0]:
                 code = _FOUND
                 break
+        if hs > cap:
+            code = _HEAP_FULL
+            break
         v = hv[0]
         hs -= 1
         if hs > 0:
@@ -291,7 +319,10 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
                 best[0] = nd[v, 0] + goal_cost[v]
                 best[1] = v
         gv = nd[v, 0]
-        rv = nd[v, 1]
+        if rate is None:
+            rv = nd[v, 1]
+        else:
+            rv = rate[v]
         if exact is not None:
             node_features(v, exact)
         for byte in range(nbytes):
@@ -307,7 +338,11 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
                     if ok:
                         generated += 1
                         if exact is None:
-                            ng = gv + 0.5 * (rv + nd[u, 1]) * dir_len[d]
+                            if rate is None:
+                                ru = nd[u, 1]
+                            else:
+                                ru = rate[u]
+                            ng = gv + 0.5 * (rv + ru) * dir_len[d]
                         else:
                             ng = gv + edge_cost(exact, d)
                         if trace is not None:
@@ -320,7 +355,7 @@ def _run(nd, bits, dir_off, dir_len, h, weight, allowed, rank,
                             ku = ng
                             push = True
                             if h is not None:
-                                hu = nd[u, 2]
+                                hu = nd[u, hcol]
                                 if hu == np.inf:
                                     push = False  # the relaxation proves u cannot reach the goal
                                 ku = ng + weight * hu
@@ -449,14 +484,18 @@ def search(
         raise ValueError(f"goal {goal} outside the graph of {N} nodes")
     if starts.size == 0 or np.any(starts < 0) or np.any(starts >= N):
         raise ValueError(f"start {start} outside the graph of {N} nodes")
-    nd = np.empty((N, 2 if heuristic is None else 3))
+    compact = N >= COMPACT_NODES
+    nd = np.empty((N, (1 if compact else 2) + (heuristic is not None)))
     nd[:, 0] = np.inf
-    nd[:, 1] = graph.rate
+    rate = graph.rate if compact else None
+    if not compact:
+        nd[:, 1] = graph.rate
     g = nd[:, 0]
     parent = np.full(N, -1, dtype=np.int32)
     state = np.zeros(N, dtype=np.uint8)
-    hk = np.empty(N, dtype=np.float64)
-    hv = np.empty(N, dtype=np.int32)
+    hcap = min(N, HEAP_START) + 8 * graph.edge_bits.shape[1]
+    hk = np.empty(hcap, dtype=np.float64)
+    hv = np.empty(hcap, dtype=np.int32)
     pos = np.full(N, -1, dtype=np.int32)
     cnt = np.zeros(6, dtype=np.int64)
     h = None
@@ -466,7 +505,7 @@ def search(
             raise ValueError(f"heuristic must have shape ({N},), got {h.shape}")
         if np.any(h < 0) or np.any(np.isnan(h)):
             raise ValueError("heuristic values must be >= 0 (inf allowed)")
-        nd[:, 2] = h
+        nd[:, -1] = h
     al = None
     if allowed is not None:
         al = np.ascontiguousarray(allowed, dtype=np.uint8)
@@ -486,8 +525,7 @@ def search(
         tr = (np.full(cap, -1, np.int64), np.zeros(cap, np.int64), np.full((cap, D), -1, np.int64),
               np.zeros((cap, D)), np.zeros((cap, N), np.uint8), np.zeros((cap, N)),
               np.zeros((cap, N), np.int32), np.zeros((cap, N), np.int64), np.zeros(N, np.int64))
-    search_bytes = sum(a.nbytes for a in (nd, parent, state, hk, hv, pos))
-    search_bytes += 0 if al is None else al.nbytes
+    fixed_bytes = sum(a.nbytes for a in (nd, parent, state, pos)) + (0 if al is None else al.nbytes)
     w = float(weight)
     if not (w >= 0):
         raise ValueError(f"weight must be >= 0, got {weight}")
@@ -508,16 +546,20 @@ def search(
                 status = "limit"
                 break
             step = min(step, left)
-        code = _run(nd, graph.edge_bits, graph.dir_offset, graph.dir_length, h, w, al, rk,
+        code = _run(nd, rate, graph.edge_bits, graph.dir_offset, graph.dir_length, h, w, al, rk,
                     parent, state, hk, hv, pos, cnt, int(goal), step, tr, bool(reopen), gc, best, graph.exact)
         if code == _FOUND:
             status = "found"
             break
         if code == _EXHAUSTED:
             break
+        if code == _HEAP_FULL:
+            hk, hv = _grown(hk, hv, int(cnt[_HS]))
+            continue
         if deadline is not None and time.perf_counter() > deadline:
             status = "timeout"
             break
+    search_bytes = fixed_bytes + hk.nbytes + hv.nbytes
     goal_node = int(best[1]) if virtual_goal and status == "found" else int(goal)
     first = -1 if multi_start else int(starts[0])  # several sources: follow parents to one of them
     path = _extract_path(parent, first, goal_node) if status == "found" else np.empty(0, np.int64)
@@ -530,6 +572,15 @@ def search(
         extra={"trace_overflow": bool(cnt[_TROV])} if tr is not None else {},
         goal_node=goal_node if status == "found" else -1,
     )
+
+
+def _grown(hk: np.ndarray, hv: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The heap arrays with twice the capacity, the first ``size`` entries kept."""
+    k2 = np.empty(2 * hk.shape[0], dtype=hk.dtype)
+    v2 = np.empty(2 * hv.shape[0], dtype=hv.dtype)
+    k2[:size] = hk[:size]
+    v2[:size] = hv[:size]
+    return k2, v2
 
 
 def _trace_steps(tr: tuple, cnt: np.ndarray, h: np.ndarray | None, weight: float,
@@ -595,20 +646,27 @@ def warmup() -> float:
 
     Call once before timing planners, so that JIT compilation is not counted as planning time.
     """
+    global COMPACT_NODES
     t0 = time.perf_counter()
     gr = tiny_grid_graph((3, 3, 3))
     N = gr.n_nodes
     h = np.zeros(N)
     allowed = np.ones(N, np.uint8)
-    search(gr, 0, N - 1)
-    search(gr, 0, N - 1, heuristic=h)
-    search(gr, 0, N - 1, heuristic=h, weight=2.0, reopen=False)
-    search(gr, 0, N - 1, allowed=allowed)
-    search(gr, 0, N - 1, heuristic=h, allowed=allowed)
-    search(gr, 0, -1)
-    search(gr, [0, 1], [N - 1, N - 2], start_cost=[0.0, 0.5], goal_cost=[0.0, 0.1])
-    search(gr, [0, 1], [N - 1, N - 2], start_cost=[0.0, 0.5], goal_cost=[0.0, 0.1], heuristic=h)
-    search(gr, [0, 1], -1, start_cost=[0.0, 0.5])
+    limit = COMPACT_NODES
+    try:
+        for compact_from in (limit, 0):  # both layouts: rates copied and rates read from the graph
+            COMPACT_NODES = compact_from
+            search(gr, 0, N - 1)
+            search(gr, 0, N - 1, heuristic=h)
+            search(gr, 0, N - 1, heuristic=h, weight=2.0, reopen=False)
+            search(gr, 0, N - 1, allowed=allowed)
+            search(gr, 0, N - 1, heuristic=h, allowed=allowed)
+            search(gr, 0, -1)
+            search(gr, [0, 1], [N - 1, N - 2], start_cost=[0.0, 0.5], goal_cost=[0.0, 0.1])
+            search(gr, [0, 1], [N - 1, N - 2], start_cost=[0.0, 0.5], goal_cost=[0.0, 0.1], heuristic=h)
+            search(gr, [0, 1], -1, start_cost=[0.0, 0.5])
+    finally:
+        COMPACT_NODES = limit
     g2 = tiny_grid_graph((3, 3))
     search(g2, 0, 8, trace=True, rank=np.arange(9))
     search(g2, 0, 8, trace=True)

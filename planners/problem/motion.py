@@ -3,7 +3,8 @@
 Everything that decides validity calls the compiled code here: ``Problem.is_valid``,
 ``collision_free``, ``link_clearances``, ``motion_valid`` and ``path_valid`` (batched), and the
 scalar callbacks OMPL calls (:mod:`planners.sampling.ompl_callbacks`), so that there is one copy
-of each formula: the static torques are :func:`dynamics._kernels.static_torques_kernel`, the
+of each formula: the static torques are :func:`dynamics._kernels.static_torques_row` (a row of
+:func:`dynamics._kernels.static_torques_kernel`, bit for bit), the
 link positions :func:`dynamics._kernels.joint_positions_kernel`, the distances the kernels
 of :mod:`planners.problem.obstacles`.
 
@@ -72,7 +73,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from dynamics._kernels import joint_positions_kernel, static_torques_kernel
+from dynamics._kernels import joint_positions_kernel, static_torques_row
 from planners.problem.obstacles import (
     box_segment_distance,
     circle_segment_distance,
@@ -119,7 +120,7 @@ def stock_margins(c, q, pos, tm, cm):  # pragma: no cover - compiled
     (every |tau_j| <= tau_max_j and every clearance > 0, the rule of ``Problem.valid_from``).
     """
     n = q.shape[0]
-    static_torques_kernel(q.reshape((1, n)), c[0], tm.reshape((1, n)))
+    static_torques_row(q, c[0], tm)
     tau_max = c[1]
     ok = True
     for i in range(n):
