@@ -253,8 +253,9 @@ def _hms(s: float) -> str:
 def warmup_modules(suite: Suite) -> tuple[str, ...]:
     """Modules whose ``warmup()`` each worker calls once before its first run.
 
-    ``planners.grid.lattice`` (kernel and lattice helpers) when the suite has a lattice planner, and the module of every
-    planner in the suite (those that define a ``warmup()``). ``LIFTBENCH_WARMUP=0`` turns the
+    ``planners.problem.motion`` (the certified motion check every plan and the evaluator use),
+    ``planners.grid.lattice`` (kernel and lattice helpers) when the suite has a lattice planner, and
+    the module of every planner in the suite (those that define a ``warmup()``). ``LIFTBENCH_WARMUP=0`` turns the
     warm-up off (the first run of each worker then pays for JIT compilation).
     """
     if os.environ.get(WARMUP_ENV, "").strip().lower() in ("0", "false", "no", "off"):
@@ -262,7 +263,8 @@ def warmup_modules(suite: Suite) -> tuple[str, ...]:
     from planners.base import planner_class
 
     classes = [planner_class(e.planner) for e in suite.planners]
-    mods = ["planners.grid.lattice"] if any(c.needs_lattice for c in classes) else []
+    mods = ["planners.problem.motion"]
+    mods += ["planners.grid.lattice"] if any(c.needs_lattice for c in classes) else []
     mods += [c.__module__ for c in classes]
     return tuple(dict.fromkeys(mods))
 

@@ -253,6 +253,20 @@ def test_parallel_static_torques_equal_serial_exactly(monkeypatch):
     assert np.array_equal(arm.static_torques(q), a)  # large batches take the parallel path
 
 
+def test_one_row_static_torques_equal_the_batched_kernel_bit_for_bit():
+    """The row kernel the compiled validity calls and the batched kernel are the same arithmetic."""
+    from dynamics._kernels import static_torques_row
+
+    rng = np.random.default_rng(12)
+    for n in (1, 2, 3, 5):
+        arm = random_arm(rng, n)
+        q = np.concatenate([rng.uniform(-np.pi, np.pi, (200, n)), np.full((2, n), np.pi), np.full((2, n), -np.pi)])
+        k = arm.gravity_coefficients()
+        batched = arm.static_torques(q)
+        rows = np.array([static_torques_row(np.ascontiguousarray(r), k, np.empty(n)) for r in q])
+        assert np.array_equal(rows, batched)
+
+
 def test_mass_matrix_spd_and_forward_dynamics_inverts():
     rng = np.random.default_rng(11)
     for n in (1, 2, 3, 5):

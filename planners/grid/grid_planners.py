@@ -807,3 +807,36 @@ class ModifiedDijkstraPlanner(_LatticePlanner):
                  "build_time_s": build_time, "search_time_s": search_time,
                  "total_time_s": time.perf_counter() - t0}
         return _plan_from_search(problem, fine, ends, res, stats, what="corridor search")
+
+
+# ----------------------------------------------------------------------------- warm-up
+
+
+def warmup() -> float:
+    """Compile (or load from numba's cache) everything the lattice planners run; returns seconds.
+
+    The lattice's kernels alone (:func:`planners.grid.lattice.warmup`) leave the exact-edge model,
+    the connectors' certified segments, the relaxed lattice of the corridor certificate and the
+    obstacle kernels to the first real plan, so each planner variant plans two tiny two-link
+    problems here (one free, one with a circle, a box and a floor): a runner's worker calls this
+    once, and no JIT compilation is charged to a run's planning time.
+    """
+    from dynamics.arm import PlanarArm
+    from planners.base import get_planner
+    from planners.grid.lattice import warmup as lattice_warmup
+    from planners.problem.obstacles import Box, Circle, Floor
+
+    t0 = time.perf_counter()
+    lattice_warmup()
+    arm = PlanarArm(lengths=[0.5, 0.4], masses=[2.0, 1.0], payload=1.0, gravity=9.81)
+    base = {"arm": arm, "q_min": np.radians([-90.0, -150.0]), "q_max": np.radians([90.0, 150.0]),
+            "tau_max": np.array([100.0, 50.0]), "start": np.radians([-90.0, 0.0]), "goal": np.radians([60.0, -30.0])}
+    worlds = ((), (Circle((0.6, -0.3), 0.05), Box((0.5, 0.5), (0.9, 0.55)), Floor(-1.2)))
+    variants = (("dijkstra", {}), ("dijkstra", {"connectivity": "extended"}), ("astar", {}),
+                ("astar", {"connectivity": "extended"}), ("modified_dijkstra", {"certify": True}),
+                ("modified_dijkstra", {"connectivity": "extended", "certify": True}))
+    for obstacles in worlds:
+        problem = Problem(**base, obstacles=obstacles)
+        for name, opts in variants:
+            get_planner(name, resolution_deg=15.0, **opts).plan(problem, Budget(time_limit_s=120.0))
+    return time.perf_counter() - t0
