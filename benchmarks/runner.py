@@ -162,7 +162,7 @@ class RunWriter:
         append_rows(self.dir / "runs.csv", RUNS_COLUMNS, [row])
 
 
-def finalize(run_dir: Path, runs: list[RunSpec]) -> None:
+def finalize(run_dir: Path, runs: list[RunSpec], optima: bool = True) -> None:
     """All runs done: fill optimality_gap, rewrite runs.csv / progress.csv in suite order, estimate the
     continuous optimum of every problem (``optima.csv``), write the summary."""
     from benchmarks.report.summary import fill_optimality_gap, load_run, summary_table, write_summary_md
@@ -188,8 +188,9 @@ def finalize(run_dir: Path, runs: list[RunSpec]) -> None:
     from benchmarks.optimum import run_optima
     from benchmarks.report.families import write_family_report
 
-    optima = run_optima(run_dir, runs, df)  # once per problem, reused on resume
-    write_table(run_dir / "summary.csv", SUMMARY_COLUMNS, summary_table(df, optima))
+    # once per problem, reused on resume; a suite with optima = false skips it (no continuous-optimum columns)
+    table = run_optima(run_dir, runs, df) if optima else None
+    write_table(run_dir / "summary.csv", SUMMARY_COLUMNS, summary_table(df, table))
     run = load_run(run_dir)
     write_summary_md(run_dir, run)
     write_family_report(run)  # statistics across problems, when the suite has families
@@ -366,7 +367,7 @@ def run_suite(suite: Suite, out_dir: Path | str | None = None, jobs: int | None 
         meta["jobs"] = jobs
         _write_json_atomic(run_dir / "meta.json", meta)
         if status == "complete":
-            finalize(run_dir, runs)
+            finalize(run_dir, runs, suite.optima)
         else:
             print(f"liftbench run: interrupted; {len(done) + session['runs_completed']}/{len(runs)} runs are in "
                   f"{run_dir}; finish with: liftbench run --resume {run_dir}", file=sys.stderr)

@@ -27,6 +27,9 @@ Format::
                                   # (RLIMIT_AS; the worker's libraries already map ~0.8 GB) ->
                                   # memory_exceeded (default 4000; 0 = no limit)
     eval_timeout_s = 120          # limit on the evaluator per run, s (default 120)
+    optima = true                 # estimate each problem's continuous optimum into optima.csv when the
+                                  # run ends (default true; 10-60 s per problem, so a suite of many
+                                  # generated problems may turn it off)
     plugins = ["my_planners"]     # optional: modules imported (here and in every worker) so that
                                   # they register planners; see also LIFTBENCH_PLUGINS below
 
@@ -103,7 +106,7 @@ DEFAULTS: dict[str, Any] = {
     "eval_timeout_s": 120.0,
 }
 TOP_KEYS = ("name", "description", "scenarios", "families", "seeds", "time_limit_s", "max_iterations", "grace_s",
-            "memory_limit_MB", "eval_timeout_s", "plugins", "planners", "sweep")
+            "memory_limit_MB", "eval_timeout_s", "optima", "plugins", "planners", "sweep")
 ENTRY_KEYS = ("label", "planner", "options", "time_limit_s", "max_iterations", "seeds", "scenarios", "optional")
 FAMILY_KEYS = ("family", "count", "seed", "label")
 
@@ -239,6 +242,7 @@ class Suite:
     families: tuple[dict[str, Any], ...] = ()  # generation records (benchmarks.families.generation_record)
     scenario_tables: dict[str, dict[str, Any]] = field(default_factory=dict)  # generated scenario -> table
     scenario_family: dict[str, str] = field(default_factory=dict)  # generated scenario -> family name
+    optima: bool = True  # estimate every problem's continuous optimum (optima.csv) when the run ends
 
     def scenario_table(self, name: str) -> tuple[dict[str, Any], str]:
         """(TOML table, source) of one of the suite's scenarios, generated or from its file."""
@@ -255,7 +259,7 @@ class Suite:
             "memory_limit_MB": self.memory_limit_MB, "eval_timeout_s": self.eval_timeout_s,
             "planners": [e.to_dict() for e in self.planners], "sweep": {k: list(v) for k, v in self.sweep.items()},
             "plugins": list(self.plugins), "families": [dict(f) for f in self.families],
-        }
+        } | ({} if self.optima else {"optima": False})  # only when off: older run directories keep their hash
 
     def identity(self) -> str:
         """Hash of everything that decides which runs exist and how they run (not name/description/source)."""
@@ -371,6 +375,9 @@ def suite_from_dict(raw: dict[str, Any], source: str = "", default_name: str = "
 
     plugins = tuple(_str_list(raw.get("plugins", []), source, "plugins"))
     load_plugins(plugins, source=f"{source}: field 'plugins'" if source else "")
+    optima = raw.get("optima", True)
+    if not isinstance(optima, bool):
+        raise suite_error(source, "optima", f"must be true or false, got {optima!r}")
 
     seeds = _seeds(raw.get("seeds", DEFAULTS["seeds"]), source, "seeds")
     time_limit = _number(raw.get("time_limit_s", DEFAULTS["time_limit_s"]), source, "time_limit_s")
@@ -437,7 +444,7 @@ def suite_from_dict(raw: dict[str, Any], source: str = "", default_name: str = "
                   scenario_files=scen_files, seeds=seeds, time_limit_s=time_limit, grace_s=grace,
                   memory_limit_MB=mem, eval_timeout_s=eval_to, planners=tuple(entries), sweep=sweep,
                   plugins=plugins, skipped=tuple(skipped), families=tuple(records), scenario_tables=scen_tables,
-                  scenario_family=scen_family)
+                  scenario_family=scen_family, optima=optima)
     validate_suite(suite)
     return suite
 
@@ -797,7 +804,8 @@ def suite_from_meta(d: dict[str, Any]) -> Suite:
                  planners=entries, sweep={k: list(v) for k, v in d.get("sweep", {}).items()},
                  plugins=tuple(d.get("plugins", ())), families=tuple(records),
                  scenario_tables={k: v for k, v in tables.items() if k in names},
-                 scenario_family={k: v for k, v in family.items() if k in names})
+                 scenario_family={k: v for k, v in family.items() if k in names},
+                 optima=bool(d.get("optima", True)))
 
 
 def regenerate(records: list[dict[str, Any]]) -> tuple[dict[str, dict[str, Any]], dict[str, str]]:

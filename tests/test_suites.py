@@ -66,6 +66,15 @@ def test_good_suite_loads_and_expands(tmp_path):
     assert len({r.run_id for r in runs}) == 4
     assert runs[0].run_id == make_run_id("two-link", "test_straight", 0, {})
     assert s.time_limit_s == 30.0 and s.grace_s == 10.0
+    assert s.optima and "optima" not in s.to_dict()  # the default keeps older run directories' identity
+
+
+def test_optima_switch(tmp_path):
+    off = load_suite(write_suite(tmp_path, "optima = false\n" + GOOD))
+    assert off.optima is False and off.to_dict()["optima"] is False
+    assert off.identity() != load_suite(write_suite(tmp_path, GOOD)).identity()
+    with pytest.raises(SuiteError, match="field 'optima': must be true or false"):
+        load_suite(write_suite(tmp_path, "optima = 1\n" + GOOD))
 
 
 @pytest.mark.parametrize(("text", "field", "hint"), [
