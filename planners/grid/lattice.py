@@ -628,13 +628,17 @@ def mark_boxes(shape, cells, w, out):
 
 
 def warmup() -> float:
-    """Compile (or load from numba's cache) the search kernel and the lattice's helpers; returns seconds.
+    """Compile (or load from numba's cache) the search kernel, the lattice's helpers and the motion check;
+    returns seconds.
 
     Call once before timing the lattice planners, so that JIT compilation is not counted as planning.
     """
+    from planners.problem import motion
+
     t0 = time.perf_counter()
     search_kernel.warmup()
     warmup_helpers()
+    motion.warmup()  # the certified motion check of the edges the bound leaves
     return time.perf_counter() - t0
 
 
