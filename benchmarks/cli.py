@@ -75,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plots", action="store_true", help="write the figures next to the tables")
     s.add_argument("--format", default="png", choices=["png", "svg", "pdf"], help="figure format")
     s.add_argument("--ompl-log", metavar="FILE", help="also write an OMPL benchmark log (Planner Arena)")
+    s.add_argument("--headline", metavar="FILE",
+                   help="also write the README's results tables (planner x scenario, Markdown) to FILE")
 
     s = sub.add_parser("compare", help="what changed between two run directories (verdict per problem and label)")
     s.add_argument("dir_a", metavar="DIR_A", help="baseline run directory")

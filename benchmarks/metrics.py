@@ -172,10 +172,15 @@ def evaluate(
     # ---- dynamics along the executed path
     arm, T = problem.arm, problem.duration_s
     exec_path = None
+    own_feasible = False
     if traj is not None:
         t, q, qd, qdd = (np.asarray(getattr(traj, k), dtype=float) for k in ("times", "q", "qd", "qdd"))
         t, q, qd, qdd = _unique_times(t, q, qd, qdd)
         tau = arm.inverse_dynamics(q, qd, qdd)
+        # the planner's own timing, checked here (tau by the RNEA on its samples): within every
+        # limit at the scenario's T, it is itself a feasible timing of its path at T
+        own_feasible = len(t) > 1 and abs(float(t[-1] - t[0]) - T) <= 1e-6 * T and _within_limits(
+            problem, qd, qdd, tau)
         jerk = np.gradient(qdd, t, axis=0) if len(t) > 2 else np.zeros_like(qdd)
         out["static_cost_smoothed"] = out["static_cost"]
         _dynamic_metrics(out, problem, t, tau)
@@ -210,16 +215,33 @@ def evaluate(
     res = ruler(problem, exec_path, time_optimal=toppra)
     out["ruler_dynamic_cost_N2m2s"] = res.cost_unweighted if res.found else float("nan")
     out["min_duration_s"] = res.min_duration_s
-    out["feasible_at_T"] = bool(res.feasible_at_T)
+    out["feasible_at_T"] = bool(res.feasible_at_T or own_feasible)
+    if own_feasible and not out["min_duration_s"] <= T:
+        # TOPP-RA's verified timing is an upper bound of the minimum; the planner's own, checked, is lower
+        out["min_duration_s"] = float(t[-1] - t[0])
     out["timing_verified"] = bool(res.verified and res.min_duration_verified)
     out["timing_reason"] = _one_line(res.reason) if res.reason else (
         "" if out["timing_verified"] else "TOPP-RA not run (toppra=False)" if not toppra else "")
+    if own_feasible and not res.feasible_at_T:
+        out["timing_reason"] = "; ".join(m for m in (out["timing_reason"], (
+            "the planner's own timing keeps every limit at T (checked on its samples), so the path is "
+            "feasible at T: the ruler's time-optimal grid is conservative on it")) if m)
     if traj is None and res.found:
         out["dynamic_cost_N2m2s"] = res.cost_unweighted
         out["dynamic_duration_s"] = res.duration_s
         tr = res.trajectory
         _dynamic_metrics(out, problem, tr.times, tr.tau, cost=False)
     return out
+
+
+def _within_limits(problem: Problem, qd: np.ndarray, qdd: np.ndarray, tau: np.ndarray, rtol: float = 1e-4) -> bool:
+    """Every sample within the torque, speed and acceleration limits, 1e-4 relative (the rule of ``exact``)."""
+    ok = bool(np.all(np.abs(tau) <= problem.tau_max * (1 + rtol)))
+    if problem.qd_max is not None:
+        ok &= bool(np.all(np.abs(qd) <= problem.qd_max * (1 + rtol)))
+    if problem.qdd_max is not None:
+        ok &= bool(np.all(np.abs(qdd) <= problem.qdd_max * (1 + rtol)))
+    return ok
 
 
 def ruler(problem: Problem, path: JointPath, time_optimal: bool = True) -> RulerResult:

@@ -512,6 +512,12 @@ def cmd_report(args: argparse.Namespace) -> int:
     print("\n" + format_timing_audit(timing_audit(run.runs)))
     path = write_summary_md(run.dir, run)
     print(f"\nwrote {path}")
+    if getattr(args, "headline", None):
+        from benchmarks.report.headline import headline_markdown
+
+        Path(args.headline).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.headline).write_text(headline_markdown(run))
+        print(f"wrote {args.headline}")
     from benchmarks.report.families import family_tables, format_family_summary, has_families, write_family_report
 
     if has_families(run.runs):
