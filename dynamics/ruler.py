@@ -85,6 +85,9 @@ __all__ = ["DEFAULT_INTERVALS", "RulerResult", "dynamic_ruler", "path_coefficien
 
 #: default number of grid intervals of the ruler's NLP (error against a 4x finer grid: ``liftbench perf ruler``)
 DEFAULT_INTERVALS = 80
+# TOPP-RA's verified timing bounds the minimum duration from above, and its grid can make it a few
+# percent conservative: when T is short of it by at most this fraction, the NLP at T is tried anyway
+NEAR_T_MIN = 0.1
 #: w_i >= this in the interior (w = T sigma_dot: 1 is the mean path speed)
 _W_MIN = 1e-6
 
@@ -358,7 +361,7 @@ def dynamic_ruler(
             return out
         else:
             out.reason = f"TOPP-RA {timing.status.value}: {timing.reason}; "
-    if timing is not None and timing.found and timing.duration_s >= T:
+    if timing is not None and timing.found and timing.duration_s >= T * (1.0 + NEAR_T_MIN):
         return _score_time_optimal(out, timing, wt, tolerance,
                                    f"T = {T:g} s is shorter than the path's time-optimal duration "
                                    f"{timing.duration_s:.4g} s: scored at that duration")
@@ -439,8 +442,11 @@ def dynamic_ruler(
     out.overshoot = dict(chk.overshoot)
     out.trajectory = _dwell_trajectory(tr, hold, d0, d1)
     out.verified = not (chk.max_overshoot > tolerance)
-    if out.feasible_at_T is None:
-        out.feasible_at_T = True if out.verified else None
+    if out.verified:
+        # a verified timing of duration T: feasible at T, whatever TOPP-RA's (conservative) figure said
+        out.feasible_at_T = True
+        if out.min_duration_s > out.duration_s:  # (nan stays nan: TOPP-RA gave no figure)
+            out.min_duration_s = out.duration_s
     if out.verified:
         out.status = TimingStatus.OK
     else:

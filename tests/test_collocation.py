@@ -169,9 +169,10 @@ def test_over_a_limit_by_half_a_percent_is_not_exact(monkeypatch):
 
 
 def test_too_short_a_duration_is_a_proven_failure():
-    """two-link at its own T = 1.5 s: joint 1 moves 150 deg = 2.618 rad with |qd| <= 2, |qdd| <= 8, which
-    takes at least 2.618 / 2 + 2 / 8 = 1.559 s (accelerate, cruise, brake): no solve, a failure that says why."""
-    problem = load_scenario("two-link")
+    """two-link at T = 1.5 s (the scenario's own is 2 s): joint 1 moves 150 deg = 2.618 rad with |qd| <= 2,
+    |qdd| <= 8, which takes at least 2.618 / 2 + 2 / 8 = 1.559 s (accelerate, cruise, brake): no solve, a
+    failure that says why."""
+    problem = load_scenario("two-link").replace(duration_s=1.5)
     assert np.rad2deg(problem.goal[0] - problem.start[0]) == pytest.approx(150)
     plan = _plan(problem, N=N_TEST)
     assert plan.status is PlanStatus.FAILED
