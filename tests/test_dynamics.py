@@ -10,6 +10,7 @@ from dynamics import PlanarArm
 from dynamics.symbolic import inverse_dynamics_function, static_torques_expr
 
 pin = pytest.importorskip("pinocchio")
+from pinocchio_oracle import pinocchio_model  # noqa: E402  (the one Pinocchio model of the arm)
 
 
 def random_arm(rng: np.random.Generator, n: int) -> PlanarArm:
@@ -18,23 +19,6 @@ def random_arm(rng: np.random.Generator, n: int) -> PlanarArm:
 
 def random_states(rng: np.random.Generator, k: int, n: int):
     return rng.uniform(-np.pi, np.pi, (k, n)), rng.uniform(-3, 3, (k, n)), rng.uniform(-5, 5, (k, n))
-
-
-def pinocchio_model(arm: PlanarArm):
-    """Revolute joints about z, links along x, gravity along -y, payload a point mass at the tip."""
-    model = pin.Model()
-    parent = 0
-    for i, (L, m) in enumerate(zip(arm.lengths, arm.masses, strict=True)):
-        offset = 0.0 if i == 0 else arm.lengths[i - 1]
-        placement = pin.SE3(np.eye(3), np.array([offset, 0.0, 0.0]))
-        parent = model.addJoint(parent, pin.JointModelRZ(), placement, f"j{i + 1}")
-        rod = np.diag([0.0, m * L**2 / 12, m * L**2 / 12])
-        inertia = pin.Inertia(m, np.array([L / 2, 0.0, 0.0]), rod)
-        if i == arm.n - 1 and arm.payload > 0:
-            inertia = inertia + pin.Inertia(arm.payload, np.array([L, 0.0, 0.0]), np.zeros((3, 3)))
-        model.appendBodyToJoint(parent, inertia, pin.SE3.Identity())
-    model.gravity.linear = np.array([0.0, -arm.gravity, 0.0])
-    return model
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4])
