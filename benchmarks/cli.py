@@ -19,7 +19,7 @@ COMMANDS = {
     "show": "benchmarks.commands:cmd_show",
     "plan": "benchmarks.commands:cmd_plan",
     "run": "benchmarks.runner:cmd_run",
-    "report": "benchmarks.report.summary:cmd_report",
+    "report": "benchmarks.report.command:cmd_report",
     "compare": "benchmarks.report.compare:cmd_compare",
     "thesis": "benchmarks.report.thesis:cmd_thesis",
     "perf": "benchmarks.perf.command:cmd_perf",

@@ -15,9 +15,7 @@ interval is Wilson's.
 
 from __future__ import annotations
 
-import argparse
 import functools
-import importlib
 import json
 import math
 from dataclasses import dataclass
@@ -493,56 +491,3 @@ def write_summary_md(run_dir: Path | str, run: RunData | None = None) -> Path:
 
 
 # ---------------------------------------------------------------- the command
-
-
-def _optional_hook(module: str, func: str) -> Any | None:
-    try:
-        mod = importlib.import_module(module)
-    except ImportError:
-        return None
-    return getattr(mod, func, None)
-
-
-def cmd_report(args: argparse.Namespace) -> int:
-    """``liftbench report DIR [--plots] [--format F] [--ompl-log FILE]``."""
-    run = load_run(args.dir)
-    print(format_summary(run))
-    from benchmarks.report.timing_audit import format_timing_audit, timing_audit
-
-    print("\n" + format_timing_audit(timing_audit(run.runs)))
-    path = write_summary_md(run.dir, run)
-    print(f"\nwrote {path}")
-    if getattr(args, "headline", None):
-        from benchmarks.report.headline import headline_markdown
-
-        Path(args.headline).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.headline).write_text(headline_markdown(run))
-        print(f"wrote {args.headline}")
-    from benchmarks.report.families import family_tables, format_family_summary, has_families, write_family_report
-
-    if has_families(run.runs):
-        print(format_family_summary(family_tables(run.runs)[0]))
-        for p in write_family_report(run, plots=bool(getattr(args, "plots", False)),
-                                     fmt=getattr(args, "format", "png")):
-            print(f"wrote {p}")
-    status = 0
-    if getattr(args, "plots", False):
-        plot_run = _optional_hook("benchmarks.report.run_plots", "plot_run")
-        if plot_run is None:
-            print("liftbench report: plots are not available in this version "
-                  "(benchmarks.report.run_plots.plot_run is missing)")
-            status = 1
-        else:
-            written = plot_run(run.dir, getattr(args, "format", "png"))
-            for p in written or []:
-                print(f"wrote {p}")
-    if getattr(args, "ompl_log", None):
-        write_ompl_log = _optional_hook("benchmarks.report.ompl_log", "write_ompl_log")
-        if write_ompl_log is None:
-            print("liftbench report: the OMPL log export is not available in this version "
-                  "(benchmarks.report.ompl_log.write_ompl_log is missing)")
-            status = 1
-        else:
-            for p in write_ompl_log(run.dir, args.ompl_log) or [args.ompl_log]:
-                print(f"wrote {p}")
-    return status

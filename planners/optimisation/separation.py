@@ -19,21 +19,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from planners.base import PlannerOptionError
-from planners.problem.obstacles import Box, Circle, Floor
+from planners.optimisation.nlp import obstacle_kinds
+from planners.problem.obstacles import Box, Circle
 
 if TYPE_CHECKING:
-    from planners.optimisation.transcription import Builder, CallData, Layout
-
-
-def obstacle_kinds(problem: Any) -> tuple[str, ...]:
-    """The obstacle layout's signature: the kinds in order (the NLP's structure depends on it)."""
-    kinds = []
-    for ob in problem.obstacles:
-        if not isinstance(ob, Circle | Box | Floor):
-            raise PlannerOptionError(f"collocation cannot handle obstacle kind {getattr(ob, 'kind', ob)!r}")
-        kinds.append("circle" if isinstance(ob, Circle) else "box" if isinstance(ob, Box) else "floor")
-    return tuple(kinds)
+    from planners.optimisation.nlp import Builder, CallData, Layout
 
 
 def obstacle_parameters(problem: Any) -> list[np.ndarray]:
