@@ -417,7 +417,8 @@ def format_summary(run: RunData) -> str:
                   + " (details in summary.md / runs.csv)"]
         lines += _invalid_path_lines(fails)
     lines += ["", "success = status exact and a valid path; medians over successes; gaps: static_cost relative "
-                  "to the best any planner found on the problem, and to dijkstra at its finest resolution"]
+                  "to the problem's continuous optimum (optima.csv), to the best any planner found on the "
+                  "problem, and to dijkstra at its finest resolution"]
     return "\n".join(lines)
 
 
@@ -457,7 +458,8 @@ def summary_markdown(run: RunData) -> str:
         "",
         "Success = status `exact` and a valid path. Medians over successful runs with a 95 % "
         "order-statistic interval (shown when defined: at least 6 successes, or all equal); success rate with a "
-        "Wilson 95 % interval. `gap_to_best`: median of static_cost / (best static cost any planner found on "
+        "Wilson 95 % interval. `gap_to_continuous_optimum`: median of static_cost / (the problem's continuous "
+        "optimum, optima.csv) - 1; `gap_to_best`: median of static_cost / (best static cost any planner found on "
         "this problem) - 1; `gap_to_lattice_optimum`: the same relative to dijkstra at its finest resolution "
         "(negative when a continuous planner beats the lattice). Units: time s, static cost (N·m)²·rad, "
         "dynamic cost (N·m)²·s, memory MB.",
