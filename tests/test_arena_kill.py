@@ -47,6 +47,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow  # the default suite must stay under 6 minutes on 2 cores
 def test_arena_server_dies_when_its_parent_is_sigkilled(tmp_path_factory):
     run_dir = tiny_run(tmp_path_factory.getbasetemp() / "tiny-shared")
     port = arena.free_port()

@@ -15,6 +15,7 @@ from benchmarks.errors import LiftbenchError
 from benchmarks.perf import command, grid, suite, targets
 
 
+@pytest.mark.slow  # the default suite must stay under 6 minutes on 2 cores
 def test_perf_grid_quick_json(tmp_path):
     out_csv = tmp_path / "perf.csv"
     proc = subprocess.run([sys.executable, "-m", "benchmarks.cli", "perf", "grid", "--json", "--quick",

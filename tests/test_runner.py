@@ -115,6 +115,7 @@ def test_tiny_suite_tables(tiny):
     assert (out / "summary.md").read_text().startswith("# liftbench run `tiny`")
 
 
+@pytest.mark.slow  # the default suite must stay under 6 minutes on 2 cores
 def test_dask_local_cluster_gives_the_same_rows(tiny):
     root, out, _ = tiny
     cli("run", "tiny.toml", "--out", "dask-out", "--jobs", "2", "--dask", "local", cwd=root)
