@@ -558,8 +558,9 @@ def test_stats_are_complete_and_consistent():
         assert key in st
     assert st["lattice_nodes"] == int(np.prod(st["lattice_shape"])) == 19 * 31 * 31
     assert 0 < st["valid_fraction"] <= 1
-    # 25 bytes of per-node arrays, and a heap of (key, node) pairs that grows with OPEN (12 bytes an entry)
-    assert 25 * st["lattice_nodes"] < st["search_bytes"] <= 37 * st["lattice_nodes"]
+    # 21 bytes of per-node arrays (+1 for the goal mask of several goal nodes), and a heap of (key, node)
+    # pairs that grows with OPEN (12 bytes an entry)
+    assert 21 * st["lattice_nodes"] < st["search_bytes"] <= 35 * st["lattice_nodes"]
     assert st["generated"] >= st["expanded"] - 1
     json.dumps(plan.to_dict())  # everything is serialisable
 

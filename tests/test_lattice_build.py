@@ -48,15 +48,28 @@ def test_configs_equal_the_numpy_formula():
         lat.config(np.array([lat.n_nodes]))
 
 
-def test_compiled_round_down_equals_numpy():
+def test_quantized_margins_never_exceed_the_margin():
+    """uint16 margins times their quantum are <= the margin in exact rational arithmetic, within a
+    quantum of it below saturation; non-positive and nan margins store 0."""
+    from fractions import Fraction
+
     rng = np.random.default_rng(1)
-    x = np.concatenate([rng.normal(0, 100, (500, 3)), [[np.inf, -np.inf, 1e-46], [0.1, -0.1, 3.0]]])
-    ref = x.astype(np.float32)
-    ref = np.where(ref > x, np.nextafter(ref, np.float32(-np.inf)), ref)  # the rule, in numpy
-    assert np.all(ref.astype(np.float64) <= x)
-    dest = np.zeros((1200, 3), np.float32)
-    lattice._store_round_down(dest, slice(10, 10 + len(x)), x)
-    assert np.array_equal(dest[10:10 + len(x)], ref)
+    q = np.array([0.0137, 2.5e-4, 3.0])
+    x = np.concatenate([rng.normal(0, 100, (500, 3)) * q * 300, np.arange(40)[:, None] * q[None, :],
+                        [[np.inf, -np.inf, 1e-300], [np.nan, -0.1, 3.0 * 65535 * 3.0]]])
+    dest = np.zeros((1200, 3), np.uint16)
+    lattice._store_quantized(dest, slice(10, 10 + len(x)), x, q)
+    got = dest[10:10 + len(x)].copy()
+    for i in range(len(x)):
+        for j in range(3):
+            m = x[i, j]
+            stored = Fraction(int(got[i, j])) * Fraction(float(q[j]))
+            if not np.isfinite(m) or m <= 0:
+                assert got[i, j] == 0 or m == np.inf
+                continue
+            assert stored <= Fraction(float(m))
+            if got[i, j] < 65535:
+                assert Fraction(float(m)) - stored < Fraction(float(q[j])) * Fraction(1001, 1000)
     rows = np.arange(len(x)) * 2 + 50
-    lattice._store_round_down(dest, rows, x)  # fancy-indexed rows (a region evaluation)
-    assert np.array_equal(dest[rows], ref)
+    lattice._store_quantized(dest, rows, x, q)  # fancy-indexed rows (a region evaluation)
+    assert np.array_equal(dest[rows], got)

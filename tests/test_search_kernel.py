@@ -175,10 +175,11 @@ def test_statuses_timeout_limit_unreachable():
     assert res.expanded == 30 * 3600
 
 
-def test_search_memory_measured_is_25_bytes_per_node_plus_a_small_heap():
+def test_search_memory_measured_is_21_bytes_per_node_plus_a_small_heap():
     """Peak memory allocated during a search, measured by tracemalloc (numpy's allocations are traced;
-    the kernel allocates nothing itself): (g, rate) 16 + parent 4 + state 1 + heap position 4 bytes
-    per node, and a heap that grows with OPEN instead of one entry per node (12 bytes more per node)."""
+    the kernel allocates nothing itself): (g, rate) 16 + parent direction 1 + heap position (and state)
+    4 bytes per node, and a heap that grows with OPEN instead of one entry per node (12 bytes more per
+    node)."""
     rng = np.random.default_rng(2)
     g = random_graph(rng, (60, 60, 60), blocked=0.0)
     N = g.n_nodes
@@ -192,7 +193,7 @@ def test_search_memory_measured_is_25_bytes_per_node_plus_a_small_heap():
     finally:
         tracemalloc.stop()
     assert res.found
-    assert 25 * N <= peak <= 30 * N
+    assert 21 * N <= peak <= 26 * N
     assert abs(res.search_bytes - peak) <= 0.1 * peak  # the self-reported figure is close to the measured one
 
 
@@ -205,7 +206,7 @@ def test_heap_growth_keeps_the_costs(monkeypatch):
     res = search(g, start, -1)
     ref = sp_dijkstra(explicit_csr(g), directed=True, indices=start)
     np.testing.assert_allclose(res.g, ref, rtol=1e-12, atol=0)
-    assert res.search_bytes > 25 * g.n_nodes
+    assert res.search_bytes > 21 * g.n_nodes
 
 
 def test_bad_input_raises():

@@ -33,8 +33,10 @@ the absolute link angles phi_j(s) move linearly by dphi_j = sum_{l <= j} dq_l.
 An edge so certified is valid on the continuous segment, and ``motion_valid`` certifies it
 too (same bound, exact margins), so the edge set equals the ``edge_check="dense"`` one
 (every edge through ``motion_valid``; a test compares them, and checks both against an
-independent geometric oracle). Margins and clearances are stored as float32 rounded toward -inf and
-the bounds are inflated by a relative 1e-9, so rounding cannot make the test unsound.
+independent geometric oracle). Margins and clearances are stored as uint16 whole numbers of a quantum
+(1/4096 of the largest bound they are tested against), rounded down and shrunk by a relative 1e-12,
+and the bounds are inflated by a relative 1e-9, so storage and rounding cannot make the test unsound
+(they can only send an edge within a quantum of its bound to the dense check).
 Problems whose validity functions are overridden (test doubles) or obstacles of other
 kinds fall back to ``edge_check="dense"``.
 
@@ -68,6 +70,12 @@ MAX_LATTICE_NODES = 400_000_000
 MEMORY_LIMIT_BYTES = 8 * 2**30
 NODE_CHUNK = 1 << 15  # nodes per batched call of the problem's functions
 PAIR_CHUNK = 1 << 16  # edges per batched motion_valid call
+# Lipschitz margins are stored as uint16 multiples of a quantum: the largest bound of any direction
+# over this many (a margin loses less than one quantum, 1/4096 of the bound it is tested against;
+# float32 margins took 2 bytes more per joint and node, 98 MB on the 1 deg thesis-lift lattice)
+MARGIN_STEPS_PER_BOUND = 4096.0
+MARGIN_SHRINK = 1e-12  # relative: covers the float64 rounding of the quantisation and of the test
+_NO_TODO = np.zeros(0, dtype=np.int64)
 BUILD_THREADS: int | None = None  # None: one thread per available core (1: the serial build)
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
 
@@ -134,10 +142,10 @@ def check_grid_memory(shape: tuple[int, ...], bytes_per_node: int, what: str) ->
 def lattice_bytes_per_node(n: int, n_directions: int) -> int:
     """Bytes per node of a lattice search: rate, flags, edge bits, build margins and the search's arrays.
 
-    rate 8 + valid/evaluated 2 + ceil(D/8) edge bits + 8 n (float32 torque and clearance
+    rate 8 + valid/evaluated 2 + ceil(D/8) edge bits + 4 n (uint16 torque and clearance
     margins while building) + the kernel's (g, rate, h) 24, parent 4, state 1, heap 12, heap position 4.
     """
-    return 10 + (n_directions + 7) // 8 + 8 * n + 45
+    return 10 + (n_directions + 7) // 8 + 4 * n + 45
 
 
 def lattice_shape(q_min: np.ndarray, q_max: np.ndarray, resolution_rad: float) -> tuple[int, ...]:
@@ -170,7 +178,8 @@ class Lattice:
         q_lo: (n,) configuration of node k = 0, rad (the lower joint bounds).
         steps: (D, n) neighbour steps; dir_offset (D,) index offsets; dir_length (D,) edge lengths, rad.
         valid: (N,) uint8, 1 for evaluated valid nodes.
-        evaluated: (N,) uint8, 1 for nodes whose data has been computed.
+        evaluated: (N,) uint8, 1 for nodes whose data has been computed (after a whole build, a read-only
+            broadcast view of 1).
         rate: (N,) float64 node cost rate c(q), (N·m)^2 (0 where not evaluated or invalid).
         edge_bits: (N, ceil(D/8)) uint8 edge validity (see :class:`planners.grid.search_kernel.StrideGraph`).
         edge_check: "lipschitz" or "dense" (see the module docstring).
@@ -200,6 +209,8 @@ class Lattice:
     _cmarg: np.ndarray | None = None
     _tB: np.ndarray | None = None
     _cD: np.ndarray | None = None
+    _tq: np.ndarray | None = None
+    _cq: np.ndarray | None = None
 
     # ------------------------------------------------------------------ geometry
 
@@ -256,7 +267,8 @@ class Lattice:
 
     def nbytes(self) -> int:
         """Bytes of the arrays kept for the search (rate, validity flags, edge bits)."""
-        return int(self.rate.nbytes + self.valid.nbytes + self.evaluated.nbytes + self.edge_bits.nbytes)
+        ev = self.evaluated.nbytes if self.evaluated.strides[0] else 0  # a broadcast view holds nothing
+        return int(self.rate.nbytes + self.valid.nbytes + ev + self.edge_bits.nbytes)
 
     def valid_fraction(self) -> float:
         ev = int(self.evaluated.sum(dtype=np.int64))
@@ -310,47 +322,52 @@ class Lattice:
         else:
             for a in starts:
                 chunk(a)
-        if isinstance(new, _NodeRange):
-            self.evaluated[:] = 1
+        whole = isinstance(new, _NodeRange)
+        if whole:
+            # every node: a read-only view of one byte instead of N bytes of ones (16 MB at 1 deg); the
+            # edge pass below then reads ``valid`` for "evaluated" (it asks only about valid nodes)
+            self.evaluated = np.broadcast_to(np.uint8(1), (N,))
         else:
             self.evaluated[new] = 1
+        ev = self.valid if whole else self.evaluated
         t_nodes = time.perf_counter() - t0
 
         full = new.size == N
         D = len(self.steps)
         forward = (np.arange(D) >= D // 2).astype(np.uint8)
         pend = np.zeros_like(self.edge_bits)
-        empty = np.zeros((1, 1), dtype=np.float32)
+        empty = np.zeros((1, 1), dtype=np.uint16)
         tm = self._tmarg if lip else empty
         cm = self._cmarg if (lip and self._cmarg is not None) else empty
         tB = self._tB if lip else np.zeros((1, 1))
         cD = self._cD if (lip and self._cD is not None) else np.zeros((1, 1))
+        tq = self._tq if lip else np.zeros(1)
+        cq = self._cq if (lip and self._cq is not None) else np.zeros(1)
         use_clear = lip and self._cmarg is not None
         shape = np.asarray(self.shape, dtype=np.int64)
         if full and lip:
             # nodes whose margins exceed half the largest bound of any direction: an edge
             # between two of them is certified without looking at its direction (vectorised)
             # (compiled, node by node: no (N, n) temporaries at 16 M nodes)
-            safe = _safe_nodes(self.valid, tm, 0.5 * tB.max(axis=0), cm, 0.5 * cD.max(axis=0), use_clear,
+            safe = _safe_nodes(self.valid, tm, tq, 0.5 * tB.max(axis=0), cm, cq, 0.5 * cD.max(axis=0), use_clear,
                                np.empty(N, np.bool_))
             ncert = certify_safe_pairs(self, safe, forward)
             np.logical_not(safe, out=safe)
             unsafe = np.logical_and(self.valid.view(np.bool_), safe, out=safe)  # valid and not safe, in place
-            todo = np.flatnonzero(unsafe)
             is_new = unsafe.view(np.uint8)
             del safe, unsafe
-            nc, npend = _edge_pass(todo, is_new, False, shape, self.steps, self.dir_offset, forward,
-                                   self.valid, self.evaluated, tm, tB, cm, cD, lip, use_clear,
+            # the unsafe nodes are scanned through the mask (an index array would cost 8 bytes a node)
+            nc, npend = _edge_pass(_NO_TODO, is_new, False, shape, self.steps, self.dir_offset, forward,
+                                   self.valid, ev, tm, tq, tB, cm, cq, cD, lip, use_clear,
                                    self.edge_bits, pend)
             ncert += nc
         else:
             is_new = np.zeros(1 if full else N, dtype=np.uint8)
             if not full:
                 is_new[new] = 1
-            if isinstance(new, _NodeRange):
-                new = np.arange(N, dtype=np.int64)
-            ncert, npend = _edge_pass(new, is_new, full, shape, self.steps, self.dir_offset, forward,
-                                      self.valid, self.evaluated, tm, tB, cm, cD, lip, use_clear,
+            todo = _NO_TODO if whole else new  # a whole build scans every node (no N-long index array)
+            ncert, npend = _edge_pass(todo, is_new, full, shape, self.steps, self.dir_offset, forward,
+                                      self.valid, ev, tm, tq, tB, cm, cq, cD, lip, use_clear,
                                       self.edge_bits, pend)
         del is_new
         vs, ds = _extract_pending(pend, D, npend)
@@ -390,24 +407,27 @@ class Lattice:
         self.valid[idx] = ok
         self.rate[idx] = np.where(ok, rate, 0.0)
         if lip:
-            _store_round_down(self._tmarg, idx, p.tau_max - np.abs(tau))
+            _store_quantized(self._tmarg, idx, p.tau_max - np.abs(tau), self._tq)
             if self._cmarg is not None:
-                _store_round_down(self._cmarg, idx, clear)
+                _store_quantized(self._cmarg, idx, clear, self._cq)
 
     def _alloc_margins(self) -> None:
         p = self.problem
         N, n = self.n_nodes, self.n
-        self._tmarg = np.full((N, n), -np.inf, dtype=np.float32)
+        # zeros: a node not evaluated yet has no margin (and its pages stay unallocated until written)
+        self._tmarg = np.zeros((N, n), dtype=np.uint16)
         dq = self.steps * self.resolution_rad
         dphi = np.abs(np.cumsum(dq, axis=1))  # (D, n)
         k = np.abs(p.arm.gravity_coefficients())
         B = np.flip(np.cumsum(np.flip(k * dphi, axis=1), axis=1), axis=1)  # sum_{j >= i}
         self._tB = B * (1 + 1e-9) + 1e-9
+        self._tq = self._tB.max(axis=0) / MARGIN_STEPS_PER_BOUND
         if p.obstacles:
-            self._cmarg = np.full((N, n), -np.inf, dtype=np.float32)
+            self._cmarg = np.zeros((N, n), dtype=np.uint16)
             L = np.asarray(p.arm.lengths)
             Dl = np.cumsum(L * dphi, axis=1)  # sum_{l' <= l}
             self._cD = Dl * (1 + 1e-9) + 1e-12
+            self._cq = self._cD.max(axis=0) / MARGIN_STEPS_PER_BOUND
 
     def release_build_arrays(self) -> None:
         """Drop the per-node margins (needed only while edges are still being computed)."""
@@ -539,20 +559,14 @@ def certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> i
     return count
 
 
-def _store_round_down(dest: np.ndarray, idx: slice | np.ndarray, x: np.ndarray) -> None:
-    """dest[idx] = x as float32 rounded toward -inf (:func:`_round_down_f32`, compiled for a slice)."""
+def _store_quantized(dest: np.ndarray, idx: slice | np.ndarray, x: np.ndarray, quantum: np.ndarray) -> None:
+    """dest[idx] = margins x (m, n) as whole numbers of ``quantum`` (n,), rounded down (see
+    :func:`_quantize_into`; compiled, in place for a slice)."""
     x = np.ascontiguousarray(x, dtype=np.float64)
     if isinstance(idx, slice):
-        _round_down_into(x, dest[idx])
+        _quantize_into(x, quantum, dest[idx])
     else:
-        dest[idx] = _round_down_into(x, np.empty(x.shape, np.float32))
-
-
-def _round_down_f32(x: np.ndarray) -> np.ndarray:
-    """float32 values <= x (round toward -inf), so margins never grow by rounding."""
-    x = np.asarray(x, dtype=np.float64)
-    y = x.astype(np.float32)
-    return np.where(y > x, np.nextafter(y, np.float32(-np.inf)), y)
+        dest[idx] = _quantize_into(x, quantum, np.empty(x.shape, np.uint16))
 
 
 # ----------------------------------------------------------------------------- compiled helpers
@@ -572,18 +586,18 @@ def _node_configs(idx, shape, q_lo, delta, out):
 
 
 @njit(cache=True, nogil=True)
-def _safe_nodes(valid, tmarg, tlim, cmarg, clim, use_clear, out):
+def _safe_nodes(valid, tmarg, tq, tlim, cmarg, cq, clim, use_clear, out):
     """out[v] = valid[v] and every torque margin > tlim (and every clearance > clim); (N,) bool."""
     for v in range(valid.shape[0]):
         ok = valid[v] != 0
         if ok:
             for i in range(tlim.shape[0]):
-                if not (np.float64(tmarg[v, i]) > tlim[i]):
+                if not (np.float64(tmarg[v, i]) * tq[i] > tlim[i]):
                     ok = False
                     break
         if ok and use_clear:
             for i in range(clim.shape[0]):
-                if not (np.float64(cmarg[v, i]) > clim[i]):
+                if not (np.float64(cmarg[v, i]) * cq[i] > clim[i]):
                     ok = False
                     break
         out[v] = ok
@@ -591,25 +605,35 @@ def _safe_nodes(valid, tmarg, tlim, cmarg, clim, use_clear, out):
 
 
 @njit(cache=True, nogil=True)
-def _round_down_into(x, out):
-    """out = float32 values <= x (round toward -inf), elementwise over (m, n); returns out."""
+def _quantize_into(x, quantum, out):
+    """out[i, j] = floor(x[i, j] / quantum[j] * (1 - MARGIN_SHRINK)) in [0, 65535] (0 for x <= 0 or nan).
+
+    So out * quantum <= x: a margin only shrinks by its storage (by less than one quantum, plus the
+    relative MARGIN_SHRINK that covers the float64 rounding of the division and of the product the
+    edge test forms); margins beyond 65535 quanta are stored as 65535, which is also smaller.
+    """
     for i in range(x.shape[0]):
         for j in range(x.shape[1]):
-            y = np.float32(x[i, j])
-            if np.float64(y) > x[i, j]:
-                y = np.nextafter(y, np.float32(-np.inf))
-            out[i, j] = y
+            r = x[i, j] / quantum[j] * (1.0 - MARGIN_SHRINK)
+            if r >= 65535.0:
+                out[i, j] = 65535
+            elif r > 0.0:
+                out[i, j] = np.uint16(np.floor(r))
+            else:
+                out[i, j] = 0
     return out
 
 
 @njit(cache=True)
-def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated, tmarg, tB, cmarg, cD,
+def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated, tmarg, tq, tB, cmarg, cq, cD,
                use_lip, use_clear, bits, pend):
     """Certify edges by the Lipschitz test, or mark them pending for a dense check.
 
+    ``todo``: the nodes to visit, or an empty array: every node (``full``) or every v with ``is_new[v]``.
     Each unordered pair is handled once: from the new node when the other is old, else
     from the node whose direction is a forward one (``full``: every node is new and
-    evaluated, so only forward directions are visited). Returns (certified, pending).
+    evaluated, so only forward directions are visited). Margins are whole numbers of the
+    quanta ``tq``, ``cq`` (:func:`_quantize_into`). Returns (certified, pending).
     """
     n = shape.shape[0]
     D = steps.shape[0]
@@ -620,8 +644,16 @@ def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated
     coord = np.empty(n, np.int64)
     ncert = 0
     npend = 0
-    for ii in range(todo.shape[0]):
-        v = todo[ii]
+    scan = todo.shape[0] == 0
+    count = valid.shape[0] if scan else todo.shape[0]
+    for ii in range(count):
+        if scan:
+            if not full:
+                if is_new[ii] == 0:
+                    continue
+            v = ii
+        else:
+            v = todo[ii]
         if valid[v] == 0:
             continue
         r = v
@@ -655,12 +687,12 @@ def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated
             certain = use_lip
             if use_lip:
                 for i in range(n):
-                    if np.float64(tmarg[v, i]) + np.float64(tmarg[u, i]) <= tB[d, i]:
+                    if (np.float64(tmarg[v, i]) + np.float64(tmarg[u, i])) * tq[i] <= tB[d, i]:
                         certain = False
                         break
                 if certain and use_clear:
                     for i in range(n):
-                        if np.float64(cmarg[v, i]) + np.float64(cmarg[u, i]) <= cD[d, i]:
+                        if (np.float64(cmarg[v, i]) + np.float64(cmarg[u, i])) * cq[i] <= cD[d, i]:
                             certain = False
                             break
             if certain:
@@ -822,20 +854,22 @@ def warmup_helpers() -> None:
     valid = np.ones(N, np.uint8)
     bits = np.zeros((N, 1), np.uint8)
     pend = np.zeros((N, 1), np.uint8)
-    f32 = np.ones((N, 2), np.float32)
+    u16 = np.ones((N, 2), np.uint16)
     f64 = np.zeros((D, 2))
+    q = np.ones(2)
     fwd = (np.arange(D) >= D // 2).astype(np.uint8)
     todo = np.arange(N, dtype=np.int64)
     for full in (True, False):
-        _edge_pass(todo, valid, full, shape, steps, offs, fwd, valid, valid, f32, f64, f32, f64, True, True,
-                   bits, pend)
-    _edge_pass(todo, valid, True, shape, steps, offs, fwd, valid, valid, np.zeros((1, 1), np.float32),
-               np.zeros((1, 1)), np.zeros((1, 1), np.float32), np.zeros((1, 1)), False, False, bits, pend)
+        for td in (todo, _NO_TODO):
+            _edge_pass(td, valid, full, shape, steps, offs, fwd, valid, valid, u16, q, f64, u16, q, f64, True, True,
+                       bits, pend)
+    _edge_pass(todo, valid, True, shape, steps, offs, fwd, valid, valid, np.zeros((1, 1), np.uint16), np.zeros(1),
+               np.zeros((1, 1)), np.zeros((1, 1), np.uint16), np.zeros(1), np.zeros((1, 1)), False, False, bits, pend)
     vs, ds = _extract_pending(pend, D, 0)
     _set_bits(bits, vs, ds, offs, D)
     abstract_bits(bits, valid, shape, steps, np.array([3, 1]), np.array([1, 3]), np.zeros(9, np.int64) - 1,
                   np.zeros((3, 1), np.uint8))
     mark_boxes(shape, np.zeros((1, 2), np.int64), 1, np.zeros(N, np.uint8))
     _node_configs(todo, shape, np.zeros(2), 0.1, np.empty((N, 2)))
-    _round_down_into(np.zeros((N, 2)), f32)
-    _safe_nodes(valid, f32, np.zeros(2), f32, np.zeros(2), True, np.empty(N, np.bool_))
+    _quantize_into(np.zeros((N, 2)), q, u16)
+    _safe_nodes(valid, u16, q, np.zeros(2), u16, q, np.zeros(2), True, np.empty(N, np.bool_))

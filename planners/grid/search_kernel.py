@@ -22,10 +22,12 @@ g + weight * h for (weighted) A*. Ties are broken by node index (or by a given r
 e.g. the numbering of the thesis's figure 2.3): the order is (key, index) everywhere,
 so results are reproducible.
 
-The per-node arrays are (g, rate) pairs (and h for A*), parent, state and heap positions:
-25 bytes per node for Dijkstra; from ``COMPACT_NODES`` nodes on (the 1 deg lattice has 16 M)
-the rates are read from the graph's own array instead of a copy beside g, 17 bytes per node
-(about 10 % slower per relaxation in a side-by-side run, and 130 MB less at 1 deg). The heap
+The per-node arrays are (g, rate) pairs (and h for A*), the parent's direction and the heap
+position, which also tells the state (a slot >= 0 on OPEN, -1 new, -2 closed): 21 bytes per node
+for Dijkstra; from ``COMPACT_NODES`` nodes on (the 1 deg lattice has 16 M) the rates are read
+from the graph's own array instead of a copy beside g, 13 bytes per node (about 10 % slower per relaxation in a side-by-side run, and 130 MB less at 1 deg).
+A node's parent is stored as the direction d of the edge it was reached by (parent =
+node - dir_offset[d]): one byte (two with more than 254 directions) instead of a 4-byte index. The heap
 of (key, node) pairs starts small and doubles when full: OPEN is the search's frontier, a
 few percent of the nodes (62 k entries at most on the 2.1 M-node thesis-lift lattice at
 2 deg). The heap is 4-ary: its sift-down is half as deep and a node's children share a
@@ -48,7 +50,8 @@ from numba import njit
 
 from planners.grid.exact_edges import edge_cost, node_features
 
-# node states
+# node states (SearchResult.state); in the kernel, pos[v] >= 0 is OPEN, _POS_NEW and _POS_CLOSED the others
+_POS_NEW, _POS_CLOSED = -1, -2
 NEW, OPEN, CLOSED = 0, 1, 2
 # return codes of the compiled chunk
 _FOUND, _EXHAUSTED, _CHUNK_DONE, _HEAP_FULL = 0, 1, 2, 3
@@ -119,8 +122,11 @@ class SearchResult:
         reopened: CLOSED nodes put back on OPEN with a cheaper cost (thesis step 3b).
         search_time_s: wall seconds inside the search.
         search_bytes: bytes of the search's own arrays (per-node arrays and the heap's final capacity).
-        g: (N,) cost-to-come (inf where never reached); state: (N,) 0 new, 1 open, 2 closed;
-        parent: (N,) int32 (-1 none).
+        g: (N,) cost-to-come (inf where never reached); state: (N,) 0 new, 1 open, 2 closed (computed from
+            ``pos`` when read: pos >= 0 open, -1 new, -2 closed);
+        parent_dir: (N,) uint8 or uint16: the direction d of the edge each node was reached by
+            (its parent is node - dir_offset[d]); the dtype's largest value for none.
+        parent: (N,) int32 parent node (-1 none), computed from ``parent_dir`` when read.
         trace: for tiny graphs, one dict per expansion (see :func:`search`).
         goal_node: the goal node reached (with several goal nodes, the one chosen), -1 unless found.
     """
@@ -134,15 +140,27 @@ class SearchResult:
     search_time_s: float
     search_bytes: int
     g: np.ndarray
-    state: np.ndarray
-    parent: np.ndarray
+    pos: np.ndarray
+    parent_dir: np.ndarray
     trace: list[dict[str, Any]] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
     goal_node: int = -1
+    dir_offset: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def found(self) -> bool:
         return self.status == "found"
+
+    @property
+    def state(self) -> np.ndarray:
+        """(N,) uint8 node states: 0 new, 1 open, 2 closed (from ``pos``)."""
+        return _states_into(self.pos, np.empty(self.pos.shape[0], np.uint8))
+
+    @property
+    def parent(self) -> np.ndarray:
+        """(N,) int32 parent node of every node (-1 none), from ``parent_dir``."""
+        pnone = int(np.iinfo(self.parent_dir.dtype).max)
+        return _parent_nodes(self.parent_dir, pnone, self.dir_offset)
 
 
 # ----------------------------------------------------------------------------- compiled parts
@@ -206,13 +224,12 @@ def _sift_down(hk, hv, pos, rank, i, size, k, v):
 
 
 @njit(cache=True)
-def _push_start(start, start_cost, h, weight, nd, parent, state, hk, hv, pos, cnt):
+def _push_start(start, start_cost, h, weight, nd, parent, pnone, hk, hv, pos, cnt):
     nd[start, 0] = start_cost
     k = start_cost
     if h is not None:
         k = start_cost + weight * nd[start, nd.shape[1] - 1]
-    parent[start] = -1
-    state[start] = OPEN
+    parent[start] = pnone
     hk[0] = k
     hv[0] = start
     pos[start] = 0
@@ -220,7 +237,7 @@ def _push_start(start, start_cost, h, weight, nd, parent, state, hk, hv, pos, cn
 
 
 @njit(cache=True)
-def _push_sources(starts, costs, h, weight, nd, parent, state, hk, hv, pos, cnt, rank):
+def _push_sources(starts, costs, h, weight, nd, parent, pnone, hk, hv, pos, cnt, rank):
     """Put several start nodes on OPEN with their own initial costs (a virtual source joined to each)."""
     for i in range(starts.shape[0]):
         v = starts[i]
@@ -234,11 +251,10 @@ def _push_sources(starts, costs, h, weight, nd, parent, state, hk, hv, pos, cnt,
         k = c
         if h is not None:
             k = c + weight * nd[v, nd.shape[1] - 1]
-        parent[v] = -1
-        if state[v] == OPEN:
+        parent[v] = pnone
+        if pos[v] >= 0:
             _sift_up(hk, hv, pos, rank, pos[v], k, v)
         else:
-            state[v] = OPEN
             hs = cnt[_HS]
             cnt[_HS] = hs + 1
             _sift_up(hk, hv, pos, rank, hs, k, v)
@@ -246,16 +262,20 @@ def _push_sources(starts, costs, h, weight, nd, parent, state, hk, hv, pos, cnt,
 
 @njit(cache=True)
 def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
-         parent, state, hk, hv, pos, cnt, goal, max_exp, trace, reopen, goal_cost=None, best=None, exact=None):
+         parent, pnone, hk, hv, pos, cnt, goal, max_exp, trace, reopen, goal_mask=None, goal_nodes=None,
+         goal_costs=None, best=None, exact=None):
     """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done, 3 heap full.
 
     The heap (hk, hv) may be shorter than N: before each expansion the kernel returns 3 unless
     there is room for all of the node's children, and the caller grows it and calls again.
 
-    ``goal_cost`` (N,) (inf for non-goal nodes) and ``best`` [cost, node] (2,) give a virtual goal
-    joined to every goal node v by an edge of cost goal_cost[v]: selecting a goal node offers
-    g + goal_cost as the virtual goal's cost, and the search ends ("goal selected") once that
-    offer is no more than the smallest key on OPEN, as if the virtual goal had been selected.
+    ``goal_mask`` (N,) uint8 (1 at goal nodes), ``goal_nodes`` (k,), ``goal_costs`` (k,) and ``best``
+    [cost, node] (2,) give a virtual goal joined to every goal node v by an edge of cost
+    goal_costs[j] (goal_nodes[j] = v; a node listed twice offers its smaller cost): selecting a
+    goal node offers g + that cost as the virtual goal's cost, and the search ends ("goal
+    selected") once that offer is no more than the smallest key on OPEN, as if the virtual goal
+    had been selected. (A byte mask, not an (N,) cost array: np.zeros leaves its pages
+    unallocated but where goals are, 131 MB less on the 1 deg lattice.)
 
     ``nd[v] = (g[v], rate[v])``, or ``(g[v], rate[v], h[v])`` with a heuristic (``h`` is then
     the caller's array, used as a flag), side by side, so a relaxation touches one cache line
@@ -282,7 +302,7 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
         if done >= max_exp:
             code = _CHUNK_DONE
             break
-        if goal_cost is not None:
+        if goal_mask is not None:
             if best[0] <= hk[0]:
                 code = _FOUND
                 break
@@ -293,8 +313,7 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
         hs -= 1
         if hs > 0:
             _sift_down(hk, hv, pos, rank, 0, hs, hk[hs], hv[hs])
-        pos[v] = -1
-        state[v] = CLOSED
+        pos[v] = _POS_CLOSED
         expanded += 1
         done += 1
         t = -1
@@ -311,13 +330,16 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
         if v == goal:
             if trace is not None:
                 if t >= 0:
-                    _snapshot(trace, t, state, nd, parent)
+                    _snapshot(trace, t, pos, nd, parent, pnone, dir_off)
             code = _FOUND
             break
-        if goal_cost is not None:
-            if nd[v, 0] + goal_cost[v] < best[0]:
-                best[0] = nd[v, 0] + goal_cost[v]
-                best[1] = v
+        if goal_mask is not None:
+            if goal_mask[v] != 0:
+                for j in range(goal_nodes.shape[0]):
+                    if goal_nodes[j] == v:
+                        if nd[v, 0] + goal_costs[j] < best[0]:
+                            best[0] = nd[v, 0] + goal_costs[j]
+                            best[1] = v
         gv = nd[v, 0]
         if rate is None:
             rv = nd[v, 1]
@@ -351,7 +373,7 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
                                 trace[2][t, kk] = u
                                 trace[3][t, kk] = ng
                                 trace[1][t] = kk + 1
-                        if ng < nd[u, 0] and (reopen or state[u] != CLOSED):
+                        if ng < nd[u, 0] and (reopen or pos[u] != _POS_CLOSED):
                             ku = ng
                             push = True
                             if h is not None:
@@ -361,22 +383,21 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
                                 ku = ng + weight * hu
                             if push:
                                 nd[u, 0] = ng
-                                parent[u] = v
-                                su = state[u]
-                                if su == OPEN:
-                                    _sift_up(hk, hv, pos, rank, pos[u], ku, u)
+                                parent[u] = d
+                                pu = pos[u]
+                                if pu >= 0:
+                                    _sift_up(hk, hv, pos, rank, pu, ku, u)
                                 else:
-                                    if su == CLOSED:
+                                    if pu == _POS_CLOSED:
                                         reopened += 1
-                                    state[u] = OPEN
                                     hs += 1
                                     _sift_up(hk, hv, pos, rank, hs - 1, ku, u)
                 b8 >>= 1
                 d += 1
         if trace is not None:
             if t >= 0:
-                _snapshot(trace, t, state, nd, parent)
-    if code == _EXHAUSTED and goal_cost is not None:
+                _snapshot(trace, t, pos, nd, parent, pnone, dir_off)
+    if code == _EXHAUSTED and goal_mask is not None:
         if best[0] < np.inf:
             code = _FOUND
     cnt[_HS] = hs
@@ -387,27 +408,44 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
 
 
 @njit(cache=True)
-def _snapshot(trace, t, state, nd, parent):
-    trace[4][t, :] = state
+def _snapshot(trace, t, pos, nd, parent, pnone, dir_off):
+    _states_into(pos, trace[4][t])
     trace[5][t, :] = nd[:, 0]
-    trace[6][t, :] = parent
+    for v in range(parent.shape[0]):
+        trace[6][t, v] = -1 if parent[v] == pnone else v - dir_off[parent[v]]
     trace[7][t, :] = trace[8]
 
 
 @njit(cache=True)
-def _extract_path(parent, start, goal):
-    n = 0
+def _extract_path(parent, pnone, dir_off, goal):
+    """Nodes from the root of goal's parent chain (a node without a parent) to goal."""
+    n = 1
     v = goal
-    while v != -1:
+    while parent[v] != pnone:
+        v -= dir_off[parent[v]]
         n += 1
-        if v == start:
-            break
-        v = parent[v]
     out = np.empty(n, dtype=np.int64)
     v = goal
     for i in range(n - 1, -1, -1):
         out[i] = v
-        v = parent[v]
+        if i > 0:
+            v -= dir_off[parent[v]]
+    return out
+
+
+@njit(cache=True)
+def _states_into(pos, out):
+    for v in range(pos.shape[0]):
+        p = pos[v]
+        out[v] = OPEN if p >= 0 else (CLOSED if p == _POS_CLOSED else NEW)
+    return out
+
+
+@njit(cache=True)
+def _parent_nodes(parent, pnone, dir_off):
+    out = np.empty(parent.shape[0], np.int32)
+    for v in range(parent.shape[0]):
+        out[v] = -1 if parent[v] == pnone else v - dir_off[parent[v]]
     return out
 
 
@@ -468,14 +506,14 @@ def search(
     starts = np.atleast_1d(np.asarray(start, dtype=np.int64))
     start_costs = np.ascontiguousarray(np.broadcast_to(np.asarray(start_cost, dtype=np.float64), starts.shape))
     virtual_goal = goal_cost is not None
-    gc = best = None
+    gmask = goals = costs = best = None
     if virtual_goal:
-        goals = np.atleast_1d(np.asarray(goal, dtype=np.int64))
-        costs = np.broadcast_to(np.asarray(goal_cost, dtype=np.float64), goals.shape)
+        goals = np.ascontiguousarray(np.atleast_1d(np.asarray(goal, dtype=np.int64)))
+        costs = np.ascontiguousarray(np.broadcast_to(np.asarray(goal_cost, dtype=np.float64), goals.shape))
         if goals.size == 0 or np.any(goals < 0) or np.any(goals >= N):
             raise ValueError(f"goal nodes {goals.tolist()} outside the graph of {N} nodes")
-        gc = np.full(N, np.inf)
-        np.minimum.at(gc, goals, costs)
+        gmask = np.zeros(N, dtype=np.uint8)
+        gmask[goals] = 1
         best = np.array([np.inf, -1.0])
         if trace:
             raise ValueError("trace is not available with several goal nodes")
@@ -491,8 +529,9 @@ def search(
     if not compact:
         nd[:, 1] = graph.rate
     g = nd[:, 0]
-    parent = np.full(N, -1, dtype=np.int32)
-    state = np.zeros(N, dtype=np.uint8)
+    pdt = np.uint8 if len(graph.dir_offset) < 255 else np.uint16
+    pnone = int(np.iinfo(pdt).max)
+    parent = np.full(N, pnone, dtype=pdt)
     hcap = min(N, HEAP_START) + 8 * graph.edge_bits.shape[1]
     hk = np.empty(hcap, dtype=np.float64)
     hv = np.empty(hcap, dtype=np.int32)
@@ -525,18 +564,19 @@ def search(
         tr = (np.full(cap, -1, np.int64), np.zeros(cap, np.int64), np.full((cap, D), -1, np.int64),
               np.zeros((cap, D)), np.zeros((cap, N), np.uint8), np.zeros((cap, N)),
               np.zeros((cap, N), np.int32), np.zeros((cap, N), np.int64), np.zeros(N, np.int64))
-    fixed_bytes = sum(a.nbytes for a in (nd, parent, state, pos)) + (0 if al is None else al.nbytes)
+    fixed_bytes = (sum(a.nbytes for a in (nd, parent, pos)) + (0 if al is None else al.nbytes)
+                   + (0 if gmask is None else gmask.nbytes))
     w = float(weight)
     if not (w >= 0):
         raise ValueError(f"weight must be >= 0, got {weight}")
 
     status = "complete" if goal < 0 and not virtual_goal else "unreachable"
     if multi_start:
-        _push_sources(starts, start_costs, h, w, nd, parent, state, hk, hv, pos, cnt, rk)
+        _push_sources(starts, start_costs, h, w, nd, parent, pnone, hk, hv, pos, cnt, rk)
     elif h is not None and h[int(starts[0])] == np.inf:
         pass  # start provably cannot reach the goal: OPEN stays empty
     else:
-        _push_start(int(starts[0]), float(start_costs[0]), h, w, nd, parent, state, hk, hv, pos, cnt)
+        _push_start(int(starts[0]), float(start_costs[0]), h, w, nd, parent, pnone, hk, hv, pos, cnt)
     chunk = max(int(chunk), 1)
     while True:
         step = chunk
@@ -547,7 +587,8 @@ def search(
                 break
             step = min(step, left)
         code = _run(nd, rate, graph.edge_bits, graph.dir_offset, graph.dir_length, h, w, al, rk,
-                    parent, state, hk, hv, pos, cnt, int(goal), step, tr, bool(reopen), gc, best, graph.exact)
+                    parent, pnone, hk, hv, pos, cnt, int(goal), step, tr, bool(reopen), gmask, goals, costs, best,
+                    graph.exact)
         if code == _FOUND:
             status = "found"
             break
@@ -561,16 +602,15 @@ def search(
             break
     search_bytes = fixed_bytes + hk.nbytes + hv.nbytes
     goal_node = int(best[1]) if virtual_goal and status == "found" else int(goal)
-    first = -1 if multi_start else int(starts[0])  # several sources: follow parents to one of them
-    path = _extract_path(parent, first, goal_node) if status == "found" else np.empty(0, np.int64)
+    path = _extract_path(parent, pnone, graph.dir_offset, goal_node) if status == "found" else np.empty(0, np.int64)
     cost = float(g[goal_node]) if status == "found" else float("inf")
     steps = _trace_steps(tr, cnt, h, w, rk) if tr is not None else None
     return SearchResult(
         status=status, cost=cost, path=path, expanded=int(cnt[_EXP]), generated=int(cnt[_GEN]),
         reopened=int(cnt[_REOP]), search_time_s=time.perf_counter() - t0, search_bytes=int(search_bytes),
-        g=g, state=state, parent=parent, trace=steps,
+        g=g, pos=pos, parent_dir=parent, trace=steps,
         extra={"trace_overflow": bool(cnt[_TROV])} if tr is not None else {},
-        goal_node=goal_node if status == "found" else -1,
+        goal_node=goal_node if status == "found" else -1, dir_offset=graph.dir_offset,
     )
 
 
