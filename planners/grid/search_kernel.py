@@ -23,15 +23,16 @@ e.g. the numbering of the thesis's figure 2.3): the order is (key, index) everyw
 so results are reproducible.
 
 The per-node arrays are (g, rate) pairs (and h for A*), the parent's direction and the heap
-position, which also tells the state (a slot >= 0 on OPEN, -1 new, -2 closed): 21 bytes per node
-for Dijkstra; from ``COMPACT_NODES`` nodes on (the 1 deg lattice has 16 M) the rates are read
-from the graph's own array instead of a copy beside g, 13 bytes per node (about 10 % slower per relaxation in a side-by-side run, and 130 MB less at 1 deg).
-A node's parent is stored as the direction d of the edge it was reached by (parent =
-node - dir_offset[d]): one byte (two with more than 254 directions) instead of a 4-byte index. The heap
-of (key, node) pairs starts small and doubles when full: OPEN is the search's frontier, a
-few percent of the nodes (62 k entries at most on the 2.1 M-node thesis-lift lattice at
-2 deg). The heap is 4-ary: its sift-down is half as deep and a node's children share a
-cache line; on the 2 deg thesis-lift lattice it searched 10-25 % faster than the binary heap
+position, which also tells the state (a slot >= 0 on OPEN, -1 new, -2 closed): 21 bytes per
+node for Dijkstra; from ``COMPACT_NODES`` nodes on (the 1 deg lattice has 16 M) the rates are
+read from the graph's own array instead of a copy beside g, 13 bytes per node (about 10 %
+slower per relaxation in a side-by-side run, and 130 MB less at 1 deg). A node's parent is
+stored as the direction d of the edge it was reached by (parent = node - dir_offset[d]): one
+byte (two with more than 254 directions) instead of a 4-byte index. The heap of (key, node)
+pairs starts small and doubles when full: OPEN is the search's frontier, a few percent of the
+nodes (62 k entries at most on the 2.1 M-node thesis-lift lattice at 2 deg). The heap is
+4-ary: its sift-down is half as deep and a node's children share a cache line; on the 2 deg
+thesis-lift lattice it searched 10-25 % faster than the binary heap
 (the two kernels run interleaved, best of 4, on a shared machine).
 
 The compiled function runs a bounded number of expansions and returns, so the Python
