@@ -87,6 +87,21 @@ def build_threads() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
+def _map_chunks(fn: Any, starts: range, threads: int) -> list:
+    """[fn(a) for a in starts], on ``threads`` threads when more than one (results in order; the first
+    exception cancels the rest and is raised)."""
+    if threads <= 1:
+        return [fn(a) for a in starts]
+    with ThreadPoolExecutor(threads) as pool:
+        futures = [pool.submit(fn, a) for a in starts]
+        try:
+            return [f.result() for f in futures]
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
 class _NodeRange:
     """The node indices 0 .. N-1 of a whole build, sliced into index arrays chunk by chunk."""
 
@@ -309,19 +324,8 @@ class Lattice:
 
         starts = range(0, new.size, NODE_CHUNK)
         threads = min(build_threads(), len(starts) // 2) if own_api else 1
-        if threads > 1:  # chunks are independent and numpy / the torque kernel release the GIL
-            with ThreadPoolExecutor(threads) as pool:
-                futures = [pool.submit(chunk, a) for a in starts]
-                try:
-                    for f in futures:
-                        f.result()
-                except BaseException:
-                    for f in futures:
-                        f.cancel()
-                    raise
-        else:
-            for a in starts:
-                chunk(a)
+        # chunks are independent and numpy / the torque kernel release the GIL
+        _map_chunks(chunk, starts, threads)
         whole = isinstance(new, _NodeRange)
         if whole:
             # every node: a read-only view of one byte instead of N bytes of ones (16 MB at 1 deg); the
@@ -373,13 +377,22 @@ class Lattice:
         vs, ds = _extract_pending(pend, D, npend)
         del pend
         ndense_ok = 0
-        for a in range(0, vs.size, PAIR_CHUNK):
+        check = self.motion_check or p.motion_valid
+
+        def dense(a: int) -> np.ndarray:
             if deadline is not None and time.perf_counter() > deadline:
                 raise LatticeTimeout
+            qa = self.config(vs[a:a + PAIR_CHUNK])
+            qb = qa + self.steps[ds[a:a + PAIR_CHUNK]] * self.resolution_rad
+            return np.asarray(check(qa, qb), dtype=bool)
+
+        starts = range(0, vs.size, PAIR_CHUNK)
+        # the stock problem's compiled check releases the GIL: chunks on one thread per core, bits set
+        # here in chunk order (each edge's verdict is its own, so the bits equal a serial build's)
+        threads = min(build_threads(), len(starts)) if (own_api and self.motion_check is None) else 1
+        verdicts = _map_chunks(dense, starts, threads)
+        for a, ok in zip(starts, verdicts, strict=True):
             v, d = vs[a:a + PAIR_CHUNK], ds[a:a + PAIR_CHUNK]
-            qa = self.config(v)
-            qb = qa + self.steps[d] * self.resolution_rad
-            ok = np.asarray((self.motion_check or p.motion_valid)(qa, qb), dtype=bool)
             _set_bits(self.edge_bits, v[ok], d[ok], self.dir_offset, D)
             ndense_ok += int(ok.sum())
         st = self.stats

@@ -296,9 +296,11 @@ def python_certifier(margins: Callable) -> Callable:
     return types.FunctionType(certify_motion_py.__code__, {**globals(), "_margins": margins}, "certify_motion_py")
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def motion_rows(c, kabs, lengths, lo, hi, QA, QB, tol_m, tol_nm, verdict, witness):  # pragma: no cover
-    """:func:`certify_motion` for each row of QA, QB (m, n); writes verdict (m,) int8 and witness s (m,)."""
+    """:func:`certify_motion` for each row of QA, QB (m, n); writes verdict (m,) int8 and witness s (m,).
+
+    Releases the GIL (a lattice build checks its pending edges on one thread per core)."""
     w = np.empty(1)
     for r in range(QA.shape[0]):
         verdict[r] = certify_motion(c, kabs, lengths, lo, hi, QA[r], QB[r], tol_m, tol_nm, w)
