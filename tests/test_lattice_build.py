@@ -73,3 +73,26 @@ def test_quantized_margins_never_exceed_the_margin():
     rows = np.arange(len(x)) * 2 + 50
     lattice._store_quantized(dest, rows, x, q)  # fancy-indexed rows (a region evaluation)
     assert np.array_equal(dest[rows], got)
+
+
+@pytest.mark.parametrize("name", ["thesis-lift", "shelf"])
+def test_compiled_node_pass_equals_the_rule_in_numpy(name):
+    """The lattice's compiled node pass (validity, rate, quantized margins) against the rule written in
+    numpy here: inside the bounds, |tau| <= tau_max, every link clearance > 0; rate ||W tau||^2 + lw."""
+    pb = load_scenario(name)
+    whole = build_lattice(pb, float(np.deg2rad(8.0)))
+    lazy = build_lattice(pb, float(np.deg2rad(8.0)), evaluate=False)
+    region = np.random.default_rng(3).choice(lazy.n_nodes, lazy.n_nodes // 3, replace=False)
+    lazy.evaluate(region)  # a non-contiguous chunk
+    q = whole.config(np.arange(whole.n_nodes))
+    tau = pb.arm.static_torques(q)
+    ok = np.all((q >= pb.q_min - 1e-12) & (q <= pb.q_max + 1e-12), axis=1) & np.all(np.abs(tau) <= pb.tau_max, axis=1)
+    if pb.obstacles:
+        ok &= np.min(pb.link_clearances(q, depth=False), axis=1) > 0
+    w = np.broadcast_to(np.asarray(pb.torque_weight if pb.torque_weight is not None else 1.0, float), (pb.n,))
+    rate = np.where(ok, np.sum((tau * w) ** 2, axis=1) + pb.length_weight, 0.0)
+    assert np.array_equal(whole.valid == 1, ok)
+    np.testing.assert_allclose(whole.rate, rate, rtol=1e-14, atol=0)
+    r = np.sort(region)
+    assert np.array_equal(lazy.valid[r], whole.valid[r]) and np.array_equal(lazy.rate[r], whole.rate[r])
+    assert ok.any() and not ok.all() if pb.obstacles else ok.any()

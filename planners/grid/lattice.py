@@ -62,7 +62,9 @@ from planners.grid import search_kernel
 from planners.grid.exact_edges import exact_edge_model
 from planners.grid.search_kernel import StrideGraph
 from planners.problem import Problem
+from planners.problem.motion import valid_row
 from planners.problem.obstacles import Box, Circle, Floor
+from planners.problem.static_cost import cost_rate_row
 
 CONNECTIVITIES = ("full", "axis", "extended")
 MAX_LATTICE_NODES = 400_000_000
@@ -76,6 +78,8 @@ PAIR_CHUNK = 1 << 16  # edges per batched motion_valid call
 MARGIN_STEPS_PER_BOUND = 4096.0
 MARGIN_SHRINK = 1e-12  # relative: covers the float64 rounding of the quantisation and of the test
 _NO_TODO = np.zeros(0, dtype=np.int64)
+_E16 = np.zeros((1, 1), dtype=np.uint16)
+_ONE = np.ones(1)
 BUILD_THREADS: int | None = None  # None: one thread per available core (1: the serial build)
 _POPCOUNT = np.array([bin(i).count("1") for i in range(256)], dtype=np.uint8)
 
@@ -226,6 +230,8 @@ class Lattice:
     _cD: np.ndarray | None = None
     _tq: np.ndarray | None = None
     _cq: np.ndarray | None = None
+    _vdata: Any = None
+    _wt: np.ndarray | None = None
 
     # ------------------------------------------------------------------ geometry
 
@@ -314,7 +320,13 @@ class Lattice:
         if lip and self._tmarg is None:
             self._alloc_margins()
         p = self.problem
-        own_api = type(p).is_valid is Problem.is_valid and type(p).static_cost_rate is Problem.static_cost_rate
+        own_api = (type(p).is_valid is Problem.is_valid and type(p).static_cost_rate is Problem.static_cost_rate
+                   and type(p).cost_rate_from is Problem.cost_rate_from and type(p).valid_from is Problem.valid_from)
+        if own_api and self._vdata is None:
+            vd = p.validity_data()
+            if vd.compiled:  # stock obstacles only: the compiled node pass applies
+                self._vdata = vd
+                self._wt = np.ascontiguousarray(np.broadcast_to(np.asarray(p.torque_weight, float), (self.n,)))
         contiguous = isinstance(new, _NodeRange) or bool(new[-1] - new[0] + 1 == new.size)  # slices, not fancy indexing
 
         def chunk(a: int) -> None:
@@ -406,6 +418,31 @@ class Lattice:
     def _evaluate_chunk(self, idx: np.ndarray, contiguous: bool, lip: bool, own_api: bool) -> None:
         """Node data of the nodes ``idx`` (sorted; a range when ``contiguous``): writes only their entries."""
         p = self.problem
+        if own_api and self._vdata is not None:
+            # the stock problem: the batched kernels, then one compiled pass for validity, rate and margins
+            q = self.config(idx)
+            tau = p.arm.static_torques(q)
+            d = self._vdata
+            has_clear = bool(p.obstacles)
+            clear = d.clearances(q, False) if has_clear else tau
+            m = len(idx)
+            use_clear = lip and self._cmarg is not None
+            if contiguous:
+                sl = slice(int(idx[0]), int(idx[0]) + m)
+                out = (self.valid[sl], self.rate[sl], self._tmarg[sl] if lip else _E16,
+                       self._cmarg[sl] if use_clear else _E16)
+            else:
+                out = (np.empty(m, np.uint8), np.empty(m), np.empty((m, self.n), np.uint16) if lip else _E16,
+                       np.empty((m, self.n), np.uint16) if use_clear else _E16)
+            _eval_rows(q, tau, clear, has_clear, d.lo, d.hi, d.consts[1], self._wt, float(p.length_weight), lip,
+                       self._tq if lip else _ONE, self._cq if use_clear else _ONE, use_clear, *out)
+            if not contiguous:
+                self.valid[idx], self.rate[idx] = out[0], out[1]
+                if lip:
+                    self._tmarg[idx] = out[2]
+                if use_clear:
+                    self._cmarg[idx] = out[3]
+            return
         q = self.config(idx)
         if contiguous:
             idx = slice(int(idx[0]), int(idx[-1]) + 1)
@@ -618,6 +655,33 @@ def _safe_nodes(valid, tmarg, tq, tlim, cmarg, cq, clim, use_clear, out):
 
 
 @njit(cache=True, nogil=True)
+def _eval_rows(Q, TAU, CLEAR, has_clear, lo, hi, tau_max, wt, lw, lip, tq, cq, use_clear, valid, rate, tmarg,
+               cmarg):  # pragma: no cover - compiled
+    """Node data of a chunk from its configurations Q, static torques TAU and link clearances CLEAR
+    (m, n each; CLEAR read only when ``has_clear``): valid (m,) uint8 by :func:`valid_row` (the rule
+    of ``Problem.valid_from``), rate (m,) by :func:`cost_rate_row` (0 where invalid) and, with
+    ``lip``, the quantized margins tmarg, cmarg (m, n) uint16 (:func:`_quantize`)."""
+    m, n = Q.shape
+    for r in range(m):
+        ok = valid_row(lo, hi, tau_max, Q, TAU, CLEAR, r, has_clear)
+        valid[r] = 1 if ok else 0
+        rate[r] = cost_rate_row(TAU, r, wt, lw) if ok else 0.0
+        if lip:
+            for j in range(n):
+                tmarg[r, j] = _quantize(tau_max[j] - abs(TAU[r, j]), tq[j])
+                if use_clear:
+                    cmarg[r, j] = _quantize(CLEAR[r, j], cq[j])
+
+
+@njit(cache=True, inline="always")
+def _quantize(x, quantum):  # pragma: no cover - compiled
+    """floor(x / quantum * (1 - MARGIN_SHRINK)) in [0, 65535] as uint16 (0 for x <= 0 or nan)."""
+    r = x / quantum * (1.0 - MARGIN_SHRINK)
+    r = min(r, 65535.0) if r > 0.0 else 0.0  # (one return: see motion.valid_row on numba and early returns)
+    return np.uint16(np.floor(r))
+
+
+@njit(cache=True, nogil=True)
 def _quantize_into(x, quantum, out):
     """out[i, j] = floor(x[i, j] / quantum[j] * (1 - MARGIN_SHRINK)) in [0, 65535] (0 for x <= 0 or nan).
 
@@ -627,13 +691,7 @@ def _quantize_into(x, quantum, out):
     """
     for i in range(x.shape[0]):
         for j in range(x.shape[1]):
-            r = x[i, j] / quantum[j] * (1.0 - MARGIN_SHRINK)
-            if r >= 65535.0:
-                out[i, j] = 65535
-            elif r > 0.0:
-                out[i, j] = np.uint16(np.floor(r))
-            else:
-                out[i, j] = 0
+            out[i, j] = _quantize(x[i, j], quantum[j])
     return out
 
 
@@ -885,4 +943,9 @@ def warmup_helpers() -> None:
     mark_boxes(shape, np.zeros((1, 2), np.int64), 1, np.zeros(N, np.uint8))
     _node_configs(todo, shape, np.zeros(2), 0.1, np.empty((N, 2)))
     _quantize_into(np.zeros((N, 2)), q, u16)
+    qq = np.zeros((N, 2))
+    for lip_ in (True, False):
+        for has in (True, False):
+            _eval_rows(qq, qq, qq, has, np.full(2, -1.0), np.ones(2), np.ones(2), np.ones(2), 0.0, lip_, q, q, has,
+                       np.empty(N, np.uint8), np.empty(N), u16.copy(), u16.copy())
     _safe_nodes(valid, u16, q, np.zeros(2), u16, q, np.zeros(2), True, np.empty(N, np.bool_))

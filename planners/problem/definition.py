@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 
 from dynamics.arm import PlanarArm
-from planners.problem.motion import INVALID, TOL_M, TOL_NM, VALID, ValidityData
+from planners.problem.motion import INVALID, TOL_M, TOL_NM, VALID, ValidityData, valid_rows
 from planners.problem.obstacles import Obstacle
-from planners.problem.static_cost import pair_weights, segment_costs
+from planners.problem.static_cost import cost_rate_rows, pair_weights, segment_costs
 
 DEFAULT_COST_STEP_RAD = float(np.deg2rad(0.5))
 DEFAULT_MOTION_RESOLUTION_RAD = float(np.deg2rad(1.0))
@@ -146,10 +146,17 @@ class Problem:
         For callers that need the torques and clearances anyway (the lattice build), so that
         each is computed once.
         """
-        ok = self.in_bounds(q) & np.all(np.abs(tau) <= self.tau_max, axis=-1)
-        if self.obstacles:
-            ok &= np.min(link_clearances, axis=-1) > 0
-        return ok
+        q = np.asarray(q, dtype=float)
+        lead = q.shape[:-1]
+        Q = np.ascontiguousarray(q.reshape(-1, self.n))
+        T = np.ascontiguousarray(np.broadcast_to(np.asarray(tau, dtype=float), q.shape).reshape(-1, self.n))
+        has = bool(self.obstacles)
+        C = T
+        if has:
+            C = np.ascontiguousarray(np.broadcast_to(np.asarray(link_clearances, float), q.shape).reshape(-1, self.n))
+        lo, hi, tm = (np.asarray(x, dtype=float) for x in (self.q_min, self.q_max, self.tau_max))
+        out = valid_rows(lo, hi, tm, Q, T, C, has, np.empty(Q.shape[0], np.bool_))
+        return out.reshape(lead) if lead else out[0]
 
     def invalid_reason(self, q: np.ndarray) -> str:
         """Why one configuration (n,) is invalid, in words (degrees and N·m); '' when valid."""
@@ -244,9 +251,13 @@ class Problem:
         return self.cost_rate_from(self.arm.static_torques(q))
 
     def cost_rate_from(self, tau: np.ndarray) -> np.ndarray:
-        """:meth:`static_cost_rate` from precomputed static torques (..., n)."""
-        wt = tau * self.torque_weight
-        return np.sum(wt * wt, axis=-1) + self.length_weight
+        """:meth:`static_cost_rate` from precomputed static torques (..., n) (compiled:
+        :func:`planners.problem.static_cost.cost_rate_rows`, which the lattice build also runs)."""
+        tau = np.asarray(tau, dtype=float)
+        flat = np.ascontiguousarray(tau.reshape(-1, tau.shape[-1]))
+        wt = np.ascontiguousarray(np.broadcast_to(np.asarray(self.torque_weight, dtype=float), (tau.shape[-1],)))
+        out = cost_rate_rows(flat, wt, float(self.length_weight), np.empty(flat.shape[0]))
+        return out.reshape(tau.shape[:-1]) if tau.ndim > 1 else out[0]
 
     def path_static_cost(self, waypoints: np.ndarray) -> float:
         """The static objective of a polyline path, (N·m)^2·rad: the one ruler for every planner.

@@ -161,6 +161,29 @@ def _in_bounds(lo, hi, q):
 in_bounds_nb = njit(cache=True)(_in_bounds)
 
 
+@njit(cache=True, inline="always")
+def valid_row(lo, hi, tau_max, Q, TAU, CLEAR, r, has_clear):  # pragma: no cover - compiled
+    """The rule of ``Problem.valid_from`` for row r of the configurations Q (m, n), their static
+    torques TAU (m, n) and link clearances CLEAR (m, n) (read only when ``has_clear``): inside the
+    joint bounds, every |tau_j| <= tau_max_j and every clearance > 0 (nan fails every test).
+    (One accumulated flag, no early return: numba compiled the early-return form of this inlined
+    function 25x slower.)"""
+    ok = True
+    for j in range(Q.shape[1]):
+        ok &= (Q[r, j] >= lo[j] - BOUND_TOL_RAD) & (Q[r, j] <= hi[j] + BOUND_TOL_RAD) & (abs(TAU[r, j]) <= tau_max[j])
+        if has_clear:
+            ok &= CLEAR[r, j] > 0.0
+    return ok
+
+
+@njit(cache=True, nogil=True)
+def valid_rows(lo, hi, tau_max, Q, TAU, CLEAR, has_clear, out):  # pragma: no cover - compiled
+    """:func:`valid_row` of every row of Q, TAU, CLEAR (m, n) into out (m,) bool."""
+    for r in range(Q.shape[0]):
+        out[r] = valid_row(lo, hi, tau_max, Q, TAU, CLEAR, r, has_clear)
+    return out
+
+
 # ----------------------------------------------------------------------------- the certified motion
 
 

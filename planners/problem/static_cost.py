@@ -33,6 +33,24 @@ def pair_weights(k: np.ndarray, torque_weight: np.ndarray) -> np.ndarray:
     return P
 
 
+@numba.njit(cache=True, inline="always")
+def cost_rate_row(TAU, r, wt, lw):  # pragma: no cover - compiled
+    """c = sum_j (w_j tau_j)^2 + length_weight of row r of static torques TAU (m, n), (N·m)^2."""
+    s = 0.0
+    for j in range(TAU.shape[1]):
+        x = TAU[r, j] * wt[j]
+        s += x * x
+    return s + lw
+
+
+@numba.njit(cache=True, nogil=True)
+def cost_rate_rows(tau, wt, lw, out):  # pragma: no cover - compiled
+    """:func:`cost_rate_row` of every row of tau (m, n) into out (m,); the one formula of the static cost rate."""
+    for r in range(tau.shape[0]):
+        out[r] = cost_rate_row(tau, r, wt, lw)
+    return out
+
+
 @numba.njit(cache=True)
 def mean_cos(a: float, b: float) -> float:  # pragma: no cover - compiled
     """integral_0^1 cos(a + b s) ds = cos(a + b/2) sinc(b/2), stable at b = 0."""
