@@ -13,6 +13,9 @@ reduction's compensation.
 
 from __future__ import annotations
 
+import itertools
+import os
+
 import numba
 import numpy as np
 
@@ -29,11 +32,13 @@ _S1, _S2, _S3 = -1.66666666666666324348e-01, 8.33333333332248946124e-03, -1.9841
 _S4, _S5, _S6 = 2.75573137070700676789e-06, -2.50507602534068634195e-08, 1.58969099521155010221e-10
 
 BLOCK = 256  # configurations per block: the cosines of a block run over contiguous scratch arrays
-# Batches of at least this many rows are split over the cores (prange); None: never. Off by default:
-# measured on the 2-core VM (``liftbench perf dynamics``), the parallel variant was 1.4-2x faster on a
-# quiet machine but 5-10x slower when other processes shared the cores (the runner's --jobs 2 workers
-# alone would oversubscribe them), while the serial kernel keeps ~100 M configurations/s.
-PARALLEL_MIN: int | None = None
+# Batches of at least this many rows are split over the cores; None: never. Python threads, each
+# running the serial kernel on a contiguous part (it releases the GIL): numba's prange variant was
+# 1.4-2x faster on a quiet 2-core VM but 5-10x slower when other processes shared the cores (its
+# workers spin), while threads that share a core only take turns. Below ~2^18 rows the serial
+# kernel (~100 M configurations/s) is done before threads pay off.
+PARALLEL_MIN: int | None = 1 << 18
+_POOL: list = []  # the thread pool, made on first use
 
 
 @numba.njit(cache=True, inline="always")
@@ -98,15 +103,24 @@ def joint_positions_kernel(q: np.ndarray, lengths: np.ndarray, out: np.ndarray) 
     return out
 
 
-@numba.njit(cache=True, parallel=True, nogil=True)
-def _static_parallel(q, k, out):  # pragma: no cover
-    m, n = q.shape
-    nblocks = (m + BLOCK - 1) // BLOCK
-    for b in numba.prange(nblocks):
-        phi = np.empty(BLOCK)
-        cb = np.empty((n, BLOCK))
-        r0 = b * BLOCK
-        _block(q, k, out, r0, min(BLOCK, m - r0), phi, cb)
+def _cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def _static_parallel(q: np.ndarray, k: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """:func:`_static_serial` on contiguous parts of the rows, one thread per core (rows are independent,
+    so the result equals the serial one bit for bit)."""
+    m = q.shape[0]
+    t = min(_cores(), max(1, m // BLOCK))
+    if t <= 1:
+        return _static_serial(q, k, out)
+    if not _POOL:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL.append(ThreadPoolExecutor(max(2, _cores()), thread_name_prefix="static-torques"))
+    edges = [(m * i // t) // BLOCK * BLOCK for i in range(t)] + [m]
+    parts = [(a, b) for a, b in itertools.pairwise(edges) if b > a]
+    list(_POOL[0].map(lambda ab: _static_serial(q[ab[0]:ab[1]], k, out[ab[0]:ab[1]]), parts))
     return out
 
 
@@ -153,6 +167,5 @@ def warmup() -> None:
     q = np.zeros((1, 1))
     k = np.ones(1)
     _static_serial(q, k, np.empty_like(q))
-    _static_parallel(q, k, np.empty_like(q))
     poly_cos_array(np.zeros(1), np.empty(1))
     static_torques_row(np.zeros(1), k, np.empty(1))
