@@ -183,6 +183,10 @@ def test_targets_are_judged_on_the_rows():
     assert t["RRT* iterations/s, certified / sampled motion check (thesis-lift)"]["met"] is True
     text = targets.format_targets(list(t.values()))
     assert "MISSED" in text and "not measured" in text
+    table = targets.targets_markdown(rows + list(t.values()), "a test machine").splitlines()
+    body = [line for line in table if line.startswith("| ") and not line.startswith("| target")]
+    assert len(body) == len(t) and "a test machine" in table[0]  # one line per target, none for other rows
+    assert sum("**missed**" in line for line in body) == sum(r["met"] is False for r in t.values())
     # targets only for the sections that ran
     assert {r["of_section"] for r in targets.perf_targets(rows[5:6])} == {"dynamics"}
 

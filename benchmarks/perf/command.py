@@ -33,7 +33,7 @@ import numpy as np
 from benchmarks.errors import LiftbenchError
 from benchmarks.perf.common import _fmt
 from benchmarks.perf.grid import plot_scaling
-from benchmarks.perf.targets import perf_targets
+from benchmarks.perf.targets import perf_targets, targets_markdown
 
 COMMITTED_PERF = Path("results/perf.csv")  # the committed figures (full sizes only)
 
@@ -113,6 +113,8 @@ def cmd_perf(args: argparse.Namespace) -> int:
         rows.extend(fn(quick))
     rows.extend(perf_targets(rows))
     write_rows(rows, out)
+    md = targets_path(out)
+    md.write_text(targets_markdown(rows, _machine_line()))
     plot = None
     if any(r.get("section") == "grid" and r.get("total_time_s") is not None for r in rows):
         plot = plot_scaling(rows, scaling_plot_path(out))
@@ -124,8 +126,29 @@ def cmd_perf(args: argparse.Namespace) -> int:
         print(format_rows(rows))
         for name, why in skipped.items():
             print(f"(skipped {name}: {why})")
-        print(f"wrote {out}" + (f" and {plot}" if plot else ""))
+        print(f"wrote {out}, {md}" + (f" and {plot}" if plot else ""))
     return 0
+
+
+def targets_path(csv_path: Path) -> Path:
+    """Where the targets' Markdown table goes: next to the CSV, ``<stem>_targets.md``."""
+    return csv_path.with_name(f"{csv_path.stem}_targets.md")
+
+
+def _machine_line() -> str:
+    """This machine in a few words (CPU model, cores) and the load average when the run ended."""
+    cpu = ""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import os
+
+    load = ", load average {:.1f} at the end".format(os.getloadavg()[0]) if hasattr(os, "getloadavg") else ""
+    return f"{cpu or 'this machine'}, {os.cpu_count()} cores{load}"
 
 
 def scaling_plot_path(csv_path: Path) -> Path:

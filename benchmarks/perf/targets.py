@@ -174,3 +174,16 @@ def format_targets(rows: list[dict]) -> str:
         lines.append(f"  {verdict:<12} {r['case']:<72} {_fmt(r.get('measured')):>8} {r['op']} {r['target']:g}"
                      + (f"   {r['detail']}" if r.get("detail") else ""))
     return "\n".join(lines)
+
+
+def targets_markdown(rows: list[dict], machine: str = "") -> str:
+    """The targets as a Markdown table (the README's performance table is this file, pasted)."""
+    lines = ([f"Measured by `liftbench perf all` on {machine}." if machine else "Measured by `liftbench perf all`.", ""]
+             + ["| target | measured | target | | detail |", "|---|---:|---:|---|---|"])
+    for r in rows:
+        if r.get("section") != "targets":
+            continue
+        verdict = {True: "met", False: "**missed**", None: "not measured"}[r.get("met")]
+        detail = str(r.get("detail") or "").replace("|", "/")
+        lines.append(f"| {r['case']} | {_fmt(r.get('measured'))} | {r['op']} {r['target']:g} | {verdict} | {detail} |")
+    return "\n".join(lines) + "\n"
