@@ -23,6 +23,7 @@ import datetime as _dt
 import importlib
 import json
 import math
+import os
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -145,9 +146,7 @@ def _machine_line() -> str:
                 break
     except OSError:
         pass
-    import os
-
-    load = ", load average {:.1f} at the end".format(os.getloadavg()[0]) if hasattr(os, "getloadavg") else ""
+    load = f", load average {os.getloadavg()[0]:.1f} at the end" if hasattr(os, "getloadavg") else ""
     return f"{cpu or 'this machine'}, {os.cpu_count()} cores{load}"
 
 
