@@ -178,8 +178,8 @@ def format_targets(rows: list[dict]) -> str:
 
 def targets_markdown(rows: list[dict], machine: str = "") -> str:
     """The targets as a Markdown table (the README's performance table is this file, pasted)."""
-    lines = ([f"Measured by `liftbench perf all` on {machine}." if machine else "Measured by `liftbench perf all`.", ""]
-             + ["| target | measured | target | | detail |", "|---|---:|---:|---|---|"])
+    head = f"Measured by `liftbench perf all` on {machine}." if machine else "Measured by `liftbench perf all`."
+    lines = [head, "", "| target | measured | target | | detail |", "|---|---:|---:|---|---|"]
     for r in rows:
         if r.get("section") != "targets":
             continue
