@@ -174,6 +174,8 @@ def path_coefficients(arm: PlanarArm, jp: JointPath, grid: np.ndarray) -> dict[s
     return {"m": m, "c": c, "g": g, "d1": d1, "d2": d2}
 
 
+#: the grid's end grading (see :func:`_ruler_grid`)
+_END_COARSE, _END_PIECES, _END_RATIO = 3, 8, 1.5
 _SOLVERS: dict[tuple, Any] = {}
 _INTERVAL: dict[tuple, Any] = {}
 #: points of every interval where the limits are imposed, at fractions r / (_K - 1) in sigma
@@ -286,6 +288,25 @@ def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, boo
     return entry
 
 
+def _ruler_grid(jp: JointPath, N: int) -> np.ndarray | None:
+    """The NLP's grid of N intervals: :func:`arc_length_grid`, with its ``_END_COARSE`` intervals at
+    either end cut into ``_END_PIECES`` pieces growing geometrically (ratio ``_END_RATIO``) away
+    from the end (None if not increasing)."""
+    k, m = _END_COARSE, _END_PIECES
+    N0 = N - 2 * (m - k)
+    if N0 < 2 * k + 2:
+        return arc_length_grid(jp, N, max_points=N)
+    g = arc_length_grid(jp, N0, max_points=N0)
+    if g is None:
+        return None
+    fr = np.concatenate([[0.0], np.cumsum(_END_RATIO ** np.arange(m))])
+    fr /= fr[-1]
+    left = g[0] + (g[k] - g[0]) * fr
+    right = (g[-1] - (g[-1] - g[-1 - k]) * fr)[::-1]
+    grid = np.concatenate([left, g[k + 1: -1 - k], right])
+    return None if np.any(np.diff(grid) <= 0) else grid
+
+
 def _inv(lim: np.ndarray | None, n: int) -> np.ndarray:
     return np.zeros(n) if lim is None else 1.0 / lim
 
@@ -367,7 +388,7 @@ def dynamic_ruler(
                                    f"{timing.duration_s:.4g} s: scored at that duration")
 
     # ---- the energy-optimal timing at T
-    grid = arc_length_grid(jp, intervals, max_points=intervals)
+    grid = _ruler_grid(jp, intervals)
     if grid is None:
         out.reason += "could not place an increasing grid on the path"
         return out
