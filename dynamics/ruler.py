@@ -176,12 +176,14 @@ def path_coefficients(arm: PlanarArm, jp: JointPath, grid: np.ndarray) -> dict[s
 
 #: the grid's end grading (see :func:`_ruler_grid`)
 _END_COARSE, _END_PIECES, _END_RATIO = 3, 8, 1.5
+#: NLP re-solves on the same grid with the broken limits tightened where they break, before refining
+_LOCAL_BACKOFFS = 2
 _SOLVERS: dict[tuple, Any] = {}
 _INTERVAL: dict[tuple, Any] = {}
 #: points of every interval where the limits are imposed, at fractions r / (_K - 1) in sigma
 _K = 5
-#: composite Simpson weights on _K equally spaced points (sum 1)
-_SIMPSON = np.array([1.0, 4.0, 2.0, 4.0, 1.0]) / 12.0
+#: Simpson weights on an interval's ends and middle in time (sum 1)
+_SIMPSON = np.array([1.0, 4.0, 1.0]) / 6.0
 
 
 def _plen(n: int) -> int:
@@ -227,13 +229,15 @@ def _interval_function(n: int, has_tau: bool, has_acc: bool, has_vel: bool) -> A
             cons.append(bb * iT2 * smid[j - 1])
     # the cost by Simpson's rule in time: with a constant, the path speed is linear in time, so the
     # point at time fraction theta is at sigma fraction f = theta (2 w0 + theta (w1 - w0)) / (w0 + w1);
-    # m, c, g there from their quartic interpolant through the _K fixed points
-    nodes = np.arange(_K) / (_K - 1)
+    # m, c, g there from their quadratic interpolant through the interval's ends and middle (a
+    # quartic through all _K points costs ~30 % more solve time for a 1e-5 change of the dense cost)
+    use = (0, (_K - 1) // 2, _K - 1)  # the interval's ends and middle
+    nodes = np.array([0.0, 0.5, 1.0])
     rate = 0
     for th, weight in zip(nodes, _SIMPSON, strict=True):
         fr = th * (2 * w0 + th * (w1 - w0)) / (w0 + w1)
-        basis = [np.prod([(fr - nodes[r]) / (nodes[j] - nodes[r]) for r in range(_K) if r != j]) for j in range(_K)]
-        mi, ci, gi = (sum(basis[j] * pts[j][r] for j in range(_K)) for r in range(3))
+        basis = [np.prod([(fr - nodes[r]) / (nodes[j] - nodes[r]) for r in range(3) if r != j]) for j in range(3)]
+        mi, ci, gi = (sum(basis[j] * pts[use[j]][r] for j in range(3)) for r in range(3))
         tau = (mi * a + ci * (b0 + (b1 - b0) * fr)) * iT2 + gi
         rate = rate + weight * ca.sumsqr(tau * wt)
     f = ca.Function("interval", [w0, w1, p], [ca.vertcat(*cons) if cons else ca.SX(0, 1), dt * rate, dt])
@@ -241,13 +245,15 @@ def _interval_function(n: int, has_tau: bool, has_acc: bool, has_vel: bool) -> A
     return f
 
 
-def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, bool]) -> Any:
+def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, bool], warm: bool = False) -> Any:
     """The CasADi/Ipopt solver of the ruler's NLP for N intervals and n joints (built once, cached).
 
     Parameters: the intervals' p_i (see :func:`_interval_function`) as a column-major
-    len(p_i) x N matrix, then T and the cost scale.
+    len(p_i) x N matrix, then T, the cost scale and the holding costs at the ends. ``warm``: the
+    variant for a re-solve from a previous answer and its multipliers (Ipopt's warm start, a small
+    initial barrier parameter: a few iterations where a cold start takes ~20).
     """
-    key = (N, n, rest0, rest1, has)
+    key = (N, n, rest0, rest1, has, warm)
     if key in _SOLVERS:
         return _SOLVERS[key]
     import casadi as ca
@@ -279,6 +285,9 @@ def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, boo
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9,
             "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": 500, "ipopt.mu_strategy": "adaptive",
             "ipopt.constr_viol_tol": 1e-10, "ipopt.bound_relax_factor": 0.0, "expand": True}
+    if warm:
+        opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+                     "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-6})
     solver = ca.nlpsol("ruler", "ipopt", nlp, opts)
     lbx = np.full(N + 3, _W_MIN)
     lbx[0] = lbx[N] = 0.0
@@ -397,13 +406,15 @@ def dynamic_ruler(
     rest0 = bool(np.linalg.norm(jp.derivative(jp.domain[0], 1)) > tol_rest)
     rest1 = bool(np.linalg.norm(jp.derivative(jp.domain[1], 1)) > tol_rest)
     w0 = _initial_guess(jp, grid, T, timing)
-    factors = {k: np.ones(n) for k, v in limits.items() if v is not None}
+    # per interval and joint, the fraction of each limit the NLP imposes at the interval's points
+    factors = {k: np.ones((len(grid) - 1, n)) for k, v in limits.items() if v is not None}
+    local = 0
     chk = None
     t_start = time.perf_counter()
     best: dict[str, Any] | None = None
     for attempt in range(1, max_attempts + 1):
-        sol = _solve(arm, jp, grid, w0, T, wt, {k: (None if v is None else v * factors.get(k, 1.0))
-                                                 for k, v in limits.items()}, rest0, rest1)
+        sol = _solve(arm, jp, grid, w0, T, wt, limits, factors, rest0, rest1,
+                     warm=None if best is None else best["sol"])
         out.solves, out.iterations = attempt, out.iterations + sol["iterations"]
         out.ipopt_status = sol["status"]
         if not sol["success"]:
@@ -433,18 +444,31 @@ def dynamic_ruler(
         best = {"grid": grid, "sd": sd, "chk": chk, "sol": sol}
         if not (chk.max_overshoot > tolerance) or attempt == max_attempts:
             break
-        refined = refine_grid(grid, chk.bad_intervals)
-        if out.refinements < max_refinements:
-            x_old = sd**2
-            grid_new = refined
-            w0 = np.concatenate([np.sqrt(np.interp(grid_new, grid, x_old)) * T / span, sol["dwell_s"] / T])
+        if local < _LOCAL_BACKOFFS:
+            # tighten each broken limit only in the intervals where it is broken, by the overshoot
+            # measured there (same grid: the cached solver, from the previous answer)
+            per = check_per_interval + 1
+            for k, v in limits.items():
+                if v is not None:
+                    x = {"velocity": chk.qd, "acceleration": chk.qdd, "torque": chk.tau}[k]
+                    o = (np.abs(x) / v - 1.0).reshape(len(grid) - 1, per, n).max(axis=1)
+                    broken = o > tolerance
+                    factors[k][broken] *= (1.0 - 0.25 * tolerance) / (1.0 + o[broken])
+            local += 1
+            w0 = sol["x"]
+        elif out.refinements < max_refinements:
+            grid_new = refine_grid(grid, chk.bad_intervals)
+            w0 = np.concatenate([np.sqrt(np.interp(grid_new, grid, sd**2)) * T / span, sol["dwell_s"] / T])
+            # each new interval keeps the factors of the interval it was cut from
+            parent = np.searchsorted(grid, 0.5 * (grid_new[:-1] + grid_new[1:])) - 1
+            factors = {k: f[parent] for k, f in factors.items()}
             grid = grid_new
             out.refinements += 1
         else:
             for k, jo in chk.joint_overshoot.items():
                 if jo is not None:
                     broken = jo > tolerance
-                    factors[k][broken] *= (1.0 - 0.25 * tolerance) / (1.0 + jo[broken])
+                    factors[k][:, broken] *= (1.0 - 0.25 * tolerance) / (1.0 + jo[broken])
             w0 = sol["x"]
     out.solve_time_s = time.perf_counter() - t_start
     assert best is not None
@@ -479,8 +503,10 @@ def dynamic_ruler(
 
 
 def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: float, wt: np.ndarray,
-           limits: dict[str, np.ndarray | None], rest0: bool, rest1: bool) -> dict[str, Any]:
-    """One Ipopt solve of the ruler's NLP on a grid, from w0."""
+           limits: dict[str, np.ndarray | None], factors: dict[str, np.ndarray], rest0: bool,
+           rest1: bool, warm: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One Ipopt solve of the ruler's NLP on a grid, from w0; on interval i the NLP imposes
+    ``factors[k][i] * limits[k]`` (factors (N, n) per limit present)."""
     n = arm.n
     N = len(grid) - 1
     co = path_coefficients(arm, jp, grid)
@@ -493,17 +519,39 @@ def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: f
     blocks = ([np.hstack([co[k][:-1] for k in names])] + [np.hstack([c[k] for k in names]) for c in inner]
               + [np.hstack([co[k][1:] for k in names])])
     vlim = limits["velocity"]
-    iv = _inv(vlim, n)
+    ones = np.ones((N, n))
+    fv = factors.get("velocity", ones)
+    iv = np.zeros((N, n)) if vlim is None else 1.0 / (vlim * fv)  # (N, n)
     smid = np.stack([np.max((c["d1"] * iv) ** 2, axis=1) for c in inner], axis=1)  # (N, _K - 2)
     lims = np.concatenate([_inv(limits["torque"], n), _inv(limits["acceleration"], n), wt, [1.0 / T**2]])
     Pm = np.hstack([dsig[:, None], *blocks, np.repeat(lims[None, :], N, axis=0), smid])  # (N, k)
     hold = np.sum((wt * co["g"][[0, -1]]) ** 2, axis=1)  # holding still at either end, per second
     p = np.concatenate([Pm.reshape(-1), [T, jscale], hold])  # column-major k x N = row-major N x k
     has = tuple(limits[k] is not None for k in ("torque", "acceleration", "velocity"))
-    solver, lbg, ubg, lbx = _solver(N, n, rest0, rest1, has)
+    warm = warm if (warm is not None and len(warm["lam_x"]) == N + 3) else None
+    solver, _, _, lbx = _solver(N, n, rest0, rest1, has, warm is not None)
+    # the bounds of one interval's constraints, in the order of _interval_function
+    ub_parts = []
+    for j in range(_K):
+        for k in ("torque", "acceleration"):
+            if limits[k] is not None:
+                ub_parts.append(factors[k])
+        if vlim is not None and 0 < j < _K - 1:
+            ub_parts.append(np.full((N, 1), np.inf))  # marks the one-sided speed rows
+    if ub_parts:
+        ub = np.hstack(ub_parts)
+        lb = np.where(np.isinf(ub), -np.inf, -ub)
+        ub = np.where(np.isinf(ub), 1.0, ub)
+        lbg, ubg = np.concatenate([lb.reshape(-1), [1.0]]), np.concatenate([ub.reshape(-1), [1.0]])
+    else:
+        lbg = ubg = np.ones(1)
     # the speed limit at the grid points bounds w = T sigma_dot: |q'_j| w / T <= qd_max_j
-    with np.errstate(divide="ignore"):
-        ubx = T / np.max(np.abs(co["d1"]) * iv, axis=1) if vlim is not None else np.full(N + 1, np.inf)
+    if vlim is not None:
+        ivp = np.vstack([iv[:1], np.maximum(iv[:-1], iv[1:]), iv[-1:]])  # the tighter neighbour
+        with np.errstate(divide="ignore"):
+            ubx = T / np.max(np.abs(co["d1"]) * ivp, axis=1)
+    else:
+        ubx = np.full(N + 1, np.inf)
     ubx = np.where(np.isfinite(ubx), ubx, np.inf)
     if rest0:
         ubx[0] = 0.0
@@ -516,7 +564,8 @@ def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: f
     d0 = np.zeros(2) if len(w0) == N + 1 else w0[N + 1:]
     x0 = np.clip(np.concatenate([w0[: N + 1], d0]), lo, ubx)
     x0[1:N] = np.clip(np.maximum(x0[1:N], 10 * _W_MIN), None, ubx[1:N])
-    res = solver(x0=x0, p=p, lbg=lbg, ubg=ubg, lbx=lo, ubx=ubx)
+    kw = {} if warm is None else {"lam_x0": warm["lam_x"], "lam_g0": warm["lam_g"]}
+    res = solver(x0=x0, p=p, lbg=lbg, ubg=ubg, lbx=lo, ubx=ubx, **kw)
     st = solver.stats()
     status = str(st.get("return_status", ""))
     success = bool(st.get("success", False)) or status == "Solved_To_Acceptable_Level"
@@ -527,7 +576,8 @@ def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: f
     return {"w": np.maximum(w, 0.0), "dwell_s": dwell, "x": xs, "success": success and bool(np.all(np.isfinite(w))),
             "status": status,
             "iterations": int(st.get("iter_count", 0)), "f": f_scaled * jscale, "f_scaled": f_scaled,
-            "lam_duration": lam}
+            "lam_duration": lam, "lam_x": np.asarray(res["lam_x"], dtype=float).reshape(-1),
+            "lam_g": np.asarray(res["lam_g"], dtype=float).reshape(-1)}
 
 
 def _dwell_trajectory(tr: Trajectory, hold: np.ndarray, d0: float, d1: float, eps: float = 1e-9) -> Trajectory:
