@@ -16,14 +16,26 @@ with m = M(q) q', c = M(q) q'' + q'^T Gamma(q) q' and g the gravity torque, all 
 batched RNEA (``arm.inverse_dynamics``): g = RNEA(q, 0, 0), m = RNEA(q, 0, q') - g,
 c = RNEA(q, q', q'') - g (toppra's torque constraint uses the same three calls).
 
-**Discretisation.** N intervals of the grid (:func:`dynamics.timing.arc_length_grid`: even in joint
-arc length, denser where the path bends); b is linear and a constant on each interval (so
+**Discretisation.** N intervals of the grid (:func:`_ruler_grid`): :func:`dynamics.timing.arc_length_grid`
+(even in joint arc length, denser where the path bends) on N - 10 intervals, whose three intervals
+at either end are cut into eight pieces growing geometrically (ratio 1.5) away from the end, and
+whose point nearest each interior knot of the path's spline is moved onto the knot. The ends carry
+most of the discretisation error otherwise: the energy-optimal timing often brakes hard into a
+configuration that is expensive to hold, and the constant path acceleration of a coarse last
+interval spends that holding torque for too long (thesis-lift: 1 % of the cost at N = 80); and a
+kink of q'' at a knot inside an interval breaks the acceleration limit between the points where
+it is imposed. b is linear and a constant on each interval (so
 b_{i+1} - b_i = 2 a_i (sigma_{i+1} - sigma_i)), which is exactly toppra's constant-acceleration law
-(:func:`dynamics.timing.dense_check` samples both the same way). Every limit is imposed exactly
-at five points of every interval (both one-sided ends included), the interval's duration is the
-exact dt_i = 2 dsigma_i / (sqrt(b_i) + sqrt(b_{i+1})), and the cost is Simpson's rule in time on
-the interval (the path speed is linear in time there, so the time nodes' sigma is known in closed
-form; m, c, g there come from their quartic interpolant through the five points).
+(:func:`dynamics.timing.dense_check` samples both the same way). Every limit is imposed at five
+points of every interval (both one-sided ends included); speed and acceleration with a margin
+(``_MARGIN``: 1e-3 and 5e-4 of the limit), the size of their overshoot between those points at the
+default grid, so that the dense check passes on the first solve (the margin costs ~0.05 % of the
+cost). The interval's duration is the exact dt_i = 2 dsigma_i / (sqrt(b_i) + sqrt(b_{i+1})), and the
+cost is Simpson's rule in time on the interval (the path speed is linear in time there, so the time
+nodes' sigma is known in closed form; m, c, g there come from their quadratic interpolant through
+the interval's ends and middle). The remaining error is first order in the interval length where
+the acceleration limit binds (a constant on an interval cannot follow the limit): ``liftbench perf
+ruler`` measures it against 4x the intervals.
 Rest to rest: b = 0 at an end where q' != 0; where the path's own parameter stops
 (q' = 0, e.g. a trajectory planner's path parameterised by its time), qd = 0 already and b is free.
 Two more variables are the times the arm rests at the start and at the end (cost: the holding
@@ -45,11 +57,15 @@ the convex relaxation, hence its global optimum: ``globally_optimal`` says so; o
 is a local optimum (``globally_optimal = False``).
 
 **Verification** (the project's 1e-4 rule). tau, qd and qdd are recomputed by the RNEA on
-``check_per_interval`` points inside every interval; when a limit is exceeded by more than
-``tolerance``, the intervals where it happens (and their neighbours) are cut in two and the NLP is
-solved again from the previous answer, at most ``max_refinements`` times, then only the broken
-limits are tightened by their measured overshoot; a result that still overshoots has status
-``unverified`` and says why. The cost reported is the dense one (trapezoid over the check samples).
+``check_per_interval`` points inside every interval. When a limit is exceeded by more than
+``tolerance``, that limit is first tightened only in the intervals where it breaks, by the
+overshoot measured there, and the NLP solved again on the same grid (its cached solver, from the
+previous answer and multipliers: Ipopt's warm start, a few iterations), at most ``_LOCAL_BACKOFFS``
+times; then the intervals where it happens (and their neighbours) are cut in two and the NLP is
+solved again, at most ``max_refinements`` times; then the broken limits are tightened everywhere
+by their measured overshoot; all within ``max_attempts`` solves. A result that still overshoots
+has status ``unverified`` and says why. The cost reported is the dense one (trapezoid over the
+check samples).
 
 **T shorter than the path allows.** The time-optimal duration T_min comes from TOPP-RA
 (:func:`dynamics.timing.toppra_trajectory`, verified the same way). When T < T_min no timing of
@@ -178,6 +194,7 @@ def path_coefficients(arm: PlanarArm, jp: JointPath, grid: np.ndarray) -> dict[s
 _END_COARSE, _END_PIECES, _END_RATIO = 3, 8, 1.5
 #: NLP re-solves on the same grid with the broken limits tightened where they break, before refining
 _LOCAL_BACKOFFS = 2
+_MARGIN = {"velocity": 1e-3, "acceleration": 5e-4, "torque": 0.0}
 _SOLVERS: dict[tuple, Any] = {}
 _INTERVAL: dict[tuple, Any] = {}
 #: points of every interval where the limits are imposed, at fractions r / (_K - 1) in sigma
@@ -284,7 +301,9 @@ def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, boo
     nlp = {"x": x, "p": P, "f": (ca.sum2(R) + dwell[0] * hold0 + dwell[1] * hold1) * T / jscale, "g": g}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9,
             "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": 500, "ipopt.mu_strategy": "adaptive",
-            "ipopt.constr_viol_tol": 1e-10, "ipopt.bound_relax_factor": 0.0, "expand": True}
+            "ipopt.constr_viol_tol": 1e-10, "ipopt.bound_relax_factor": 0.0, "expand": True,
+            # the constraints are already scaled to [-1, 1]: MUMPS' own scaling only costs time (~35 %)
+            "ipopt.mumps_scaling": 0, "ipopt.mumps_permuting_scaling": 0}
     if warm:
         opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
                      "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-6})
@@ -313,7 +332,25 @@ def _ruler_grid(jp: JointPath, N: int) -> np.ndarray | None:
     left = g[0] + (g[k] - g[0]) * fr
     right = (g[-1] - (g[-1] - g[-1 - k]) * fr)[::-1]
     grid = np.concatenate([left, g[k + 1: -1 - k], right])
-    return None if np.any(np.diff(grid) <= 0) else grid
+    return _snap_to_knots(jp, grid)
+
+
+def _snap_to_knots(jp: JointPath, grid: np.ndarray) -> np.ndarray | None:
+    """The grid with its point nearest to each interior knot of the path's curve moved onto it (when
+    the knots are at most a third as many as the points): q'' of a cubic spline has a kink at a knot,
+    and a kink between the points where the limits are imposed breaks the acceleration limit there."""
+    kn = getattr(jp.curve, "knots", None)
+    if kn is None:
+        return None if np.any(np.diff(grid) <= 0) else grid
+    kn = np.unique(np.asarray(kn, dtype=float).reshape(-1))
+    kn = kn[(kn > grid[0]) & (kn < grid[-1])]
+    g = grid.copy()
+    if 0 < len(kn) <= len(g) // 3:
+        i = np.clip(np.searchsorted(g, kn), 1, len(g) - 1)
+        i = np.where(np.abs(g[i - 1] - kn) < np.abs(g[i] - kn), i - 1, i)
+        i = np.clip(i, 1, len(g) - 2)  # the ends stay
+        g[i] = kn
+    return None if np.any(np.diff(g) <= 0) else g
 
 
 def _inv(lim: np.ndarray | None, n: int) -> np.ndarray:
@@ -407,7 +444,7 @@ def dynamic_ruler(
     rest1 = bool(np.linalg.norm(jp.derivative(jp.domain[1], 1)) > tol_rest)
     w0 = _initial_guess(jp, grid, T, timing)
     # per interval and joint, the fraction of each limit the NLP imposes at the interval's points
-    factors = {k: np.ones((len(grid) - 1, n)) for k, v in limits.items() if v is not None}
+    factors = {k: np.full((len(grid) - 1, n), 1.0 - _MARGIN[k]) for k, v in limits.items() if v is not None}
     local = 0
     chk = None
     t_start = time.perf_counter()
