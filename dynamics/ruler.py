@@ -100,7 +100,7 @@ from dynamics.trajectory import Trajectory
 __all__ = ["DEFAULT_INTERVALS", "RulerResult", "dynamic_ruler", "path_coefficients"]
 
 #: default number of grid intervals of the ruler's NLP (error against a 4x finer grid: ``liftbench perf ruler``)
-DEFAULT_INTERVALS = 80
+DEFAULT_INTERVALS = 128
 # TOPP-RA's verified timing bounds the minimum duration from above, and its grid can make it a few
 # percent conservative: when T is short of it by at most this fraction, the NLP at T is tried anyway
 NEAR_T_MIN = 0.1
