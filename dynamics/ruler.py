@@ -61,9 +61,10 @@ is a local optimum (``globally_optimal = False``).
 ``tolerance``, that limit is first tightened only in the intervals where it breaks, by the
 overshoot measured there, and the NLP solved again on the same grid (its cached solver, from the
 previous answer and multipliers: Ipopt's warm start, a few iterations), at most ``_LOCAL_BACKOFFS``
-times; then the intervals where it happens (and their neighbours) are cut in two and the NLP is
-solved again, at most ``max_refinements`` times; then the broken limits are tightened everywhere
-by their measured overshoot; all within ``max_attempts`` solves. A result that still overshoots
+times per grid; then the intervals where it happens (and their neighbours) are cut in two and the
+NLP is solved again (at most ``max_refinements`` times, each new grid with its own local
+back-offs); then the broken limits are tightened everywhere by their measured overshoot; all
+within ``max_attempts`` solves. A result that still overshoots
 has status ``unverified`` and says why. The cost reported is the dense one (trapezoid over the
 check samples).
 
@@ -336,21 +337,25 @@ def _ruler_grid(jp: JointPath, N: int) -> np.ndarray | None:
 
 
 def _snap_to_knots(jp: JointPath, grid: np.ndarray) -> np.ndarray | None:
-    """The grid with its point nearest to each interior knot of the path's curve moved onto it (when
-    the knots are at most a third as many as the points): q'' of a cubic spline has a kink at a knot,
-    and a kink between the points where the limits are imposed breaks the acceleration limit there."""
+    """The grid with its point nearest to each interior knot of the path's curve moved onto it, when
+    the knots are at most half as many as the points (else, or when the moved grid would not
+    increase, the grid as it is; None if that does not increase): q'' of a cubic spline has a kink
+    at a knot, and a kink between the points where the limits are imposed breaks the acceleration
+    limit there."""
     kn = getattr(jp.curve, "knots", None)
     if kn is None:
         return None if np.any(np.diff(grid) <= 0) else grid
     kn = np.unique(np.asarray(kn, dtype=float).reshape(-1))
     kn = kn[(kn > grid[0]) & (kn < grid[-1])]
     g = grid.copy()
-    if 0 < len(kn) <= len(g) // 3:
+    if 0 < len(kn) <= len(g) // 2:
         i = np.clip(np.searchsorted(g, kn), 1, len(g) - 1)
         i = np.where(np.abs(g[i - 1] - kn) < np.abs(g[i] - kn), i - 1, i)
         i = np.clip(i, 1, len(g) - 2)  # the ends stay
         g[i] = kn
-    return None if np.any(np.diff(g) <= 0) else g
+    if np.all(np.diff(g) > 0):
+        return g
+    return None if np.any(np.diff(grid) <= 0) else grid
 
 
 def _inv(lim: np.ndarray | None, n: int) -> np.ndarray:
@@ -445,7 +450,7 @@ def dynamic_ruler(
     w0 = _initial_guess(jp, grid, T, timing)
     # per interval and joint, the fraction of each limit the NLP imposes at the interval's points
     factors = {k: np.full((len(grid) - 1, n), 1.0 - _MARGIN[k]) for k, v in limits.items() if v is not None}
-    local = 0
+    local, over_prev = 0, np.inf
     chk = None
     t_start = time.perf_counter()
     best: dict[str, Any] | None = None
@@ -481,7 +486,9 @@ def dynamic_ruler(
         best = {"grid": grid, "sd": sd, "chk": chk, "sol": sol}
         if not (chk.max_overshoot > tolerance) or attempt == max_attempts:
             break
-        if local < _LOCAL_BACKOFFS:
+        # a local back-off helps where a limit binds at the points; an overshoot it did not halve
+        # lies between them (a kink of the path, a coarse interval): refine
+        if local < _LOCAL_BACKOFFS and (local == 0 or chk.max_overshoot < 0.5 * over_prev):
             # tighten each broken limit only in the intervals where it is broken, by the overshoot
             # measured there (same grid: the cached solver, from the previous answer)
             per = check_per_interval + 1
@@ -492,15 +499,17 @@ def dynamic_ruler(
                     broken = o > tolerance
                     factors[k][broken] *= (1.0 - 0.25 * tolerance) / (1.0 + o[broken])
             local += 1
+            over_prev = chk.max_overshoot
             w0 = sol["x"]
         elif out.refinements < max_refinements:
-            grid_new = refine_grid(grid, chk.bad_intervals)
+            grid_new = _snap_to_knots(jp, refine_grid(grid, chk.bad_intervals))
             w0 = np.concatenate([np.sqrt(np.interp(grid_new, grid, sd**2)) * T / span, sol["dwell_s"] / T])
             # each new interval keeps the factors of the interval it was cut from
             parent = np.searchsorted(grid, 0.5 * (grid_new[:-1] + grid_new[1:])) - 1
             factors = {k: f[parent] for k, f in factors.items()}
             grid = grid_new
             out.refinements += 1
+            local = 0  # the new grid gets its own local back-offs
         else:
             for k, jo in chk.joint_overshoot.items():
                 if jo is not None:
