@@ -9,10 +9,11 @@ For each path, two durations:
 * ``1.25 T_min`` -- a duration the path can keep, so that the energy-optimal NLP runs.
 
 Columns: ``time_s`` (whole ruler call, TOPP-RA included, best of ``REPEATS``), ``nlp_time_s`` (the
-NLP solves and their dense checks only), ``cost`` at the default grid
-(:data:`dynamics.ruler.DEFAULT_INTERVALS`) and ``cost_fine`` at 4x as many intervals, ``error`` =
-|cost / cost_fine - 1``, the status, whether verified, solves and refinements. Times are wall
-times on a possibly shared machine: read them with the load in mind.
+NLP solves and their dense checks only, best of the same calls), ``cost`` at the default grid
+(:data:`dynamics.ruler.DEFAULT_INTERVALS`) and ``cost_fine`` at 4x as many intervals (the same grid
+construction, so its end grading is 4x finer too), ``error`` = |cost / cost_fine - 1``, the status,
+whether verified, solves and refinements. Times are wall times on a possibly shared machine: read
+them with the load in mind.
 """
 
 from __future__ import annotations
@@ -60,17 +61,18 @@ def perf_ruler(quick: bool = False) -> list[dict]:
                              "reason": first.reason})
                 continue
             run(T, DEFAULT_INTERVALS)
-            best, res = np.inf, None
+            best, best_nlp, res = np.inf, np.inf, None
             for _ in range(1 if quick else REPEATS):
                 t0 = time.perf_counter()
                 res = run(T, DEFAULT_INTERVALS)
                 best = min(best, time.perf_counter() - t0)
+                best_nlp = min(best_nlp, res.solve_time_s)
             fine = run(T, 4 * DEFAULT_INTERVALS)
             err = abs(res.cost / fine.cost - 1.0) if res.found and fine.found else float("nan")
             rows.append({"section": "ruler", "case": f"{name}:{label}", "scenario": name, "duration": label,
                          "T_s": T, "min_duration_s": t_min, "scored_on": res.scored_on,
                          "status": res.status.value, "verified": res.verified, "time_s": best,
-                         "nlp_time_s": res.solve_time_s, "solves": res.solves, "refinements": res.refinements,
+                         "nlp_time_s": best_nlp, "solves": res.solves, "refinements": res.refinements,
                          "intervals": DEFAULT_INTERVALS, "cost": res.cost, "cost_fine": fine.cost, "error": err,
                          "globally_optimal": res.globally_optimal, "reason": res.reason})
     return rows
