@@ -29,8 +29,9 @@ b_{i+1} - b_i = 2 a_i (sigma_{i+1} - sigma_i)), which is exactly toppra's consta
 (:func:`dynamics.timing.dense_check` samples both the same way). Every limit is imposed at five
 points of every interval (both one-sided ends included); speed and acceleration with a margin
 (``_MARGIN``: 1e-3 and 5e-4 of the limit), the size of their overshoot between those points at the
-default grid, so that the dense check passes on the first solve (the margin costs ~0.05 % of the
-cost). The interval's duration is the exact dt_i = 2 dsigma_i / (sqrt(b_i) + sqrt(b_{i+1})), and the
+default grid, so that the dense check passes on the first solve (the margin costs 0.04-0.08 % of
+the cost on the shipped paths; when T is so close to T_min that the margin leaves no timing, the
+NLP is solved without it). The interval's duration is the exact dt_i = 2 dsigma_i / (sqrt(b_i) + sqrt(b_{i+1})), and the
 cost is Simpson's rule in time on the interval (the path speed is linear in time there, so the time
 nodes' sigma is known in closed form; m, c, g there come from their quadratic interpolant through
 the interval's ends and middle). The remaining error is first order in the interval length where
@@ -450,6 +451,7 @@ def dynamic_ruler(
     w0 = _initial_guess(jp, grid, T, timing)
     # per interval and joint, the fraction of each limit the NLP imposes at the interval's points
     factors = {k: np.full((len(grid) - 1, n), 1.0 - _MARGIN[k]) for k, v in limits.items() if v is not None}
+    margined = any(_MARGIN[k] > 0 for k in factors)
     local, over_prev = 0, np.inf
     chk = None
     t_start = time.perf_counter()
@@ -460,6 +462,11 @@ def dynamic_ruler(
         out.solves, out.iterations = attempt, out.iterations + sol["iterations"]
         out.ipopt_status = sol["status"]
         if not sol["success"]:
+            if best is None and margined and attempt < max_attempts:
+                # T within the margin of the time-optimal duration: solve without it (the dense check decides)
+                factors = {k: np.ones_like(f) for k, f in factors.items()}
+                margined = False
+                continue
             if best is None:
                 out.solve_time_s = time.perf_counter() - t_start
                 if timing is None and any(v is not None for v in limits.values()):
