@@ -287,19 +287,6 @@ def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, boo
     T, jscale, hold0, hold1 = P[k * N], P[k * N + 1], P[k * N + 2], P[k * N + 3]
     G, R, D = F(w[:-1].T, w[1:].T, Pm)
     g = ca.vertcat(ca.vec(G), ca.sum2(D) + dwell[0] + dwell[1])
-    per_lb, per_ub = [], []
-    for j in range(_K):
-        for present in (has_tau, has_acc):
-            if present:
-                per_lb.append(-np.ones(n))
-                per_ub.append(np.ones(n))
-        if has_vel and 0 < j < _K - 1:
-            per_lb.append([-np.inf])
-            per_ub.append([1.0])
-    per_lb = np.concatenate(per_lb) if per_lb else np.zeros(0)
-    per_ub = np.concatenate(per_ub) if per_ub else np.zeros(0)
-    lbg = np.concatenate([np.tile(per_lb, N), [1.0]])
-    ubg = np.concatenate([np.tile(per_ub, N), [1.0]])
     nlp = {"x": x, "p": P, "f": (ca.sum2(R) + dwell[0] * hold0 + dwell[1] * hold1) * T / jscale, "g": g}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9,
             "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": 500, "ipopt.mu_strategy": "adaptive",
@@ -313,7 +300,7 @@ def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, boo
     lbx = np.full(N + 3, _W_MIN)
     lbx[0] = lbx[N] = 0.0
     lbx[N + 1:] = 0.0
-    entry = (solver, lbg, ubg, lbx)
+    entry = (solver, lbx)  # the constraints' bounds depend on the limits' factors: see _solve
     _SOLVERS[key] = entry
     return entry
 
@@ -582,7 +569,7 @@ def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: f
     p = np.concatenate([Pm.reshape(-1), [T, jscale], hold])  # column-major k x N = row-major N x k
     has = tuple(limits[k] is not None for k in ("torque", "acceleration", "velocity"))
     warm = warm if (warm is not None and len(warm["lam_x"]) == N + 3) else None
-    solver, _, _, lbx = _solver(N, n, rest0, rest1, has, warm is not None)
+    solver, lbx = _solver(N, n, rest0, rest1, has, warm is not None)
     # the bounds of one interval's constraints, in the order of _interval_function
     ub_parts = []
     for j in range(_K):

@@ -266,6 +266,26 @@ def test_toppra_overshoot_on_the_last_attempt_is_unverified_not_ok():
     assert res2.ok and res2.max_overshoot <= TOL and res2.refinements > 0
 
 
+def test_ruler_backs_off_a_broken_limit_on_the_same_grid():
+    """A torque limit that binds (10 % over the holding torque) on a coarse grid: the first solve
+    overshoots it between the points where it is imposed (unverified); the ruler then tightens it
+    where it breaks and re-solves on the same grid, and Pinocchio's RNEA keeps it within 1e-4."""
+    arm, curve, qd_max, tau_max = _torque_bound_case()
+    topp = toppra_trajectory(arm, curve, qd_max, None, tau_max, samples=2)
+    assert topp.ok
+    T, N = 1.3 * topp.duration_s, 24
+    first = dynamic_ruler(arm, curve, T, qd_max, None, tau_max, timing=topp, intervals=N, max_attempts=1)
+    assert first.status is TimingStatus.UNVERIFIED and first.overshoot["torque"] > TOL
+    res = dynamic_ruler(arm, curve, T, qd_max, None, tau_max, timing=topp, intervals=N)
+    assert res.ok, res.reason
+    assert res.solves > 1 and res.refinements == 0 and len(res.gridpoints) == N + 1
+    c = res.check
+    tau = pin_tau(arm, c.q, c.qd, c.qdd)
+    assert np.max(np.abs(tau) / tau_max) <= 1 + TOL
+    assert np.max(np.abs(c.qd) / qd_max) <= 1 + TOL
+    assert res.cost >= first.cost * (1 - 1e-3)  # the tightened problem cannot be much cheaper
+
+
 def test_toppra_backs_off_only_the_broken_limit():
     arm, curve, qd_max, tau_max = _torque_bound_case()
     res = toppra_trajectory(arm, curve, qd_max, None, tau_max, grid_step_rad=1e6, min_gridpoints=60,
