@@ -61,13 +61,14 @@ is a local optimum (``globally_optimal = False``).
 ``check_per_interval`` points inside every interval. When a limit is exceeded by more than
 ``tolerance``, that limit is first tightened only in the intervals where it breaks, by the
 overshoot measured there, and the NLP solved again on the same grid (its cached solver, from the
-previous answer and multipliers: Ipopt's warm start, a few iterations), at most ``_LOCAL_BACKOFFS``
-times per grid; then the intervals where it happens (and their neighbours) are cut in two and the
-NLP is solved again (at most ``max_refinements`` times, each new grid with its own local
-back-offs); then the broken limits are tightened everywhere by their measured overshoot; all
-within ``max_attempts`` solves. A result that still overshoots
-has status ``unverified`` and says why. The cost reported is the dense one (trapezoid over the
-check samples).
+previous answer and multipliers: Ipopt's warm start, a few iterations; cold if that fails), at
+most ``_LOCAL_BACKOFFS`` times per grid and only while each back-off at least halves the
+overshoot (one it does not halve lies between the points, e.g. at a kink of the path); then the
+intervals where it happens (and their neighbours) are cut in two and the NLP is solved again (at
+most ``max_refinements`` times, each new grid with its own local back-offs); then the broken
+limits are tightened everywhere by their measured overshoot; all within ``max_attempts`` solves.
+A result that still overshoots has status ``unverified`` and says why. The cost reported is the
+dense one (trapezoid over the check samples).
 
 **T shorter than the path allows.** The time-optimal duration T_min comes from TOPP-RA
 (:func:`dynamics.timing.toppra_trajectory`, verified the same way). When T < T_min no timing of
@@ -610,6 +611,11 @@ def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: f
     status = str(st.get("return_status", ""))
     success = bool(st.get("success", False)) or status == "Solved_To_Acceptable_Level"
     xs = np.asarray(res["x"], dtype=float).reshape(-1)
+    if warm is not None and not (success and np.all(np.isfinite(xs))):
+        # the warm start's small barrier parameter can stall: the cold solver from the same point
+        cold = _solve(arm, jp, grid, w0, T, wt, limits, factors, rest0, rest1)
+        cold["iterations"] += int(st.get("iter_count", 0))
+        return cold
     w, dwell = xs[: N + 1], np.maximum(xs[N + 1:], 0.0) * T
     lam = float(np.asarray(res["lam_g"]).reshape(-1)[-1])
     f_scaled = float(res["f"])
