@@ -16,14 +16,27 @@ with m = M(q) q', c = M(q) q'' + q'^T Gamma(q) q' and g the gravity torque, all 
 batched RNEA (``arm.inverse_dynamics``): g = RNEA(q, 0, 0), m = RNEA(q, 0, q') - g,
 c = RNEA(q, q', q'') - g (toppra's torque constraint uses the same three calls).
 
-**Discretisation.** N intervals of the grid (:func:`dynamics.timing.arc_length_grid`: even in joint
-arc length, denser where the path bends); b is linear and a constant on each interval (so
+**Discretisation.** N intervals of the grid (:func:`_ruler_grid`): :func:`dynamics.timing.arc_length_grid`
+(even in joint arc length, denser where the path bends) on N - 10 intervals, whose three intervals
+at either end are cut into eight pieces growing geometrically (ratio 1.5) away from the end, and
+whose point nearest each interior knot of the path's spline is moved onto the knot. The ends carry
+most of the discretisation error otherwise: the energy-optimal timing often brakes hard into a
+configuration that is expensive to hold, and the constant path acceleration of a coarse last
+interval spends that holding torque for too long (thesis-lift: 1 % of the cost at N = 80); and a
+kink of q'' at a knot inside an interval breaks the acceleration limit between the points where
+it is imposed. b is linear and a constant on each interval (so
 b_{i+1} - b_i = 2 a_i (sigma_{i+1} - sigma_i)), which is exactly toppra's constant-acceleration law
-(:func:`dynamics.timing.dense_check` samples both the same way). Every limit is imposed exactly
-at five points of every interval (both one-sided ends included), the interval's duration is the
-exact dt_i = 2 dsigma_i / (sqrt(b_i) + sqrt(b_{i+1})), and the cost is Simpson's rule in time on
-the interval (the path speed is linear in time there, so the time nodes' sigma is known in closed
-form; m, c, g there come from their quartic interpolant through the five points).
+(:func:`dynamics.timing.dense_check` samples both the same way). Every limit is imposed at five
+points of every interval (both one-sided ends included); speed and acceleration with a margin
+(``_MARGIN``: 1e-3 and 5e-4 of the limit), the size of their overshoot between those points at the
+default grid, so that the dense check passes on the first solve (the margin costs 0.04-0.08 % of
+the cost on the shipped paths; when T is so close to T_min that the margin leaves no timing, the
+NLP is solved without it). The interval's duration is the exact dt_i = 2 dsigma_i / (sqrt(b_i) + sqrt(b_{i+1})), and the
+cost is Simpson's rule in time on the interval (the path speed is linear in time there, so the time
+nodes' sigma is known in closed form; m, c, g there come from their quadratic interpolant through
+the interval's ends and middle). The remaining error is first order in the interval length where
+the acceleration limit binds (a constant on an interval cannot follow the limit): ``liftbench perf
+ruler`` measures it against 4x the intervals.
 Rest to rest: b = 0 at an end where q' != 0; where the path's own parameter stops
 (q' = 0, e.g. a trajectory planner's path parameterised by its time), qd = 0 already and b is free.
 Two more variables are the times the arm rests at the start and at the end (cost: the holding
@@ -45,11 +58,17 @@ the convex relaxation, hence its global optimum: ``globally_optimal`` says so; o
 is a local optimum (``globally_optimal = False``).
 
 **Verification** (the project's 1e-4 rule). tau, qd and qdd are recomputed by the RNEA on
-``check_per_interval`` points inside every interval; when a limit is exceeded by more than
-``tolerance``, the intervals where it happens (and their neighbours) are cut in two and the NLP is
-solved again from the previous answer, at most ``max_refinements`` times, then only the broken
-limits are tightened by their measured overshoot; a result that still overshoots has status
-``unverified`` and says why. The cost reported is the dense one (trapezoid over the check samples).
+``check_per_interval`` points inside every interval. When a limit is exceeded by more than
+``tolerance``, that limit is first tightened only in the intervals where it breaks, by the
+overshoot measured there, and the NLP solved again on the same grid (its cached solver, from the
+previous answer and multipliers: Ipopt's warm start, a few iterations; cold if that fails), at
+most ``_LOCAL_BACKOFFS`` times per grid and only while each back-off at least halves the
+overshoot (one it does not halve lies between the points, e.g. at a kink of the path); then the
+intervals where it happens (and their neighbours) are cut in two and the NLP is solved again (at
+most ``max_refinements`` times, each new grid with its own local back-offs); then the broken
+limits are tightened everywhere by their measured overshoot; all within ``max_attempts`` solves.
+A result that still overshoots has status ``unverified`` and says why. The cost reported is the
+dense one (trapezoid over the check samples).
 
 **T shorter than the path allows.** The time-optimal duration T_min comes from TOPP-RA
 (:func:`dynamics.timing.toppra_trajectory`, verified the same way). When T < T_min no timing of
@@ -84,7 +103,7 @@ from dynamics.trajectory import Trajectory
 __all__ = ["DEFAULT_INTERVALS", "RulerResult", "dynamic_ruler", "path_coefficients"]
 
 #: default number of grid intervals of the ruler's NLP (error against a 4x finer grid: ``liftbench perf ruler``)
-DEFAULT_INTERVALS = 80
+DEFAULT_INTERVALS = 128
 # TOPP-RA's verified timing bounds the minimum duration from above, and its grid can make it a few
 # percent conservative: when T is short of it by at most this fraction, the NLP at T is tried anyway
 NEAR_T_MIN = 0.1
@@ -174,12 +193,17 @@ def path_coefficients(arm: PlanarArm, jp: JointPath, grid: np.ndarray) -> dict[s
     return {"m": m, "c": c, "g": g, "d1": d1, "d2": d2}
 
 
+#: the grid's end grading (see :func:`_ruler_grid`)
+_END_COARSE, _END_PIECES, _END_RATIO = 3, 8, 1.5
+#: NLP re-solves on the same grid with the broken limits tightened where they break, before refining
+_LOCAL_BACKOFFS = 2
+_MARGIN = {"velocity": 1e-3, "acceleration": 5e-4, "torque": 0.0}
 _SOLVERS: dict[tuple, Any] = {}
 _INTERVAL: dict[tuple, Any] = {}
 #: points of every interval where the limits are imposed, at fractions r / (_K - 1) in sigma
 _K = 5
-#: composite Simpson weights on _K equally spaced points (sum 1)
-_SIMPSON = np.array([1.0, 4.0, 2.0, 4.0, 1.0]) / 12.0
+#: Simpson weights on an interval's ends and middle in time (sum 1)
+_SIMPSON = np.array([1.0, 4.0, 1.0]) / 6.0
 
 
 def _plen(n: int) -> int:
@@ -225,13 +249,15 @@ def _interval_function(n: int, has_tau: bool, has_acc: bool, has_vel: bool) -> A
             cons.append(bb * iT2 * smid[j - 1])
     # the cost by Simpson's rule in time: with a constant, the path speed is linear in time, so the
     # point at time fraction theta is at sigma fraction f = theta (2 w0 + theta (w1 - w0)) / (w0 + w1);
-    # m, c, g there from their quartic interpolant through the _K fixed points
-    nodes = np.arange(_K) / (_K - 1)
+    # m, c, g there from their quadratic interpolant through the interval's ends and middle (a
+    # quartic through all _K points costs ~30 % more solve time for a 1e-5 change of the dense cost)
+    use = (0, (_K - 1) // 2, _K - 1)  # the interval's ends and middle
+    nodes = np.array([0.0, 0.5, 1.0])
     rate = 0
     for th, weight in zip(nodes, _SIMPSON, strict=True):
         fr = th * (2 * w0 + th * (w1 - w0)) / (w0 + w1)
-        basis = [np.prod([(fr - nodes[r]) / (nodes[j] - nodes[r]) for r in range(_K) if r != j]) for j in range(_K)]
-        mi, ci, gi = (sum(basis[j] * pts[j][r] for j in range(_K)) for r in range(3))
+        basis = [np.prod([(fr - nodes[r]) / (nodes[j] - nodes[r]) for r in range(3) if r != j]) for j in range(3)]
+        mi, ci, gi = (sum(basis[j] * pts[use[j]][r] for j in range(3)) for r in range(3))
         tau = (mi * a + ci * (b0 + (b1 - b0) * fr)) * iT2 + gi
         rate = rate + weight * ca.sumsqr(tau * wt)
     f = ca.Function("interval", [w0, w1, p], [ca.vertcat(*cons) if cons else ca.SX(0, 1), dt * rate, dt])
@@ -239,13 +265,15 @@ def _interval_function(n: int, has_tau: bool, has_acc: bool, has_vel: bool) -> A
     return f
 
 
-def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, bool]) -> Any:
+def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, bool], warm: bool = False) -> Any:
     """The CasADi/Ipopt solver of the ruler's NLP for N intervals and n joints (built once, cached).
 
     Parameters: the intervals' p_i (see :func:`_interval_function`) as a column-major
-    len(p_i) x N matrix, then T and the cost scale.
+    len(p_i) x N matrix, then T, the cost scale and the holding costs at the ends. ``warm``: the
+    variant for a re-solve from a previous answer and its multipliers (Ipopt's warm start, a small
+    initial barrier parameter: a few iterations where a cold start takes ~20).
     """
-    key = (N, n, rest0, rest1, has)
+    key = (N, n, rest0, rest1, has, warm)
     if key in _SOLVERS:
         return _SOLVERS[key]
     import casadi as ca
@@ -260,30 +288,63 @@ def _solver(N: int, n: int, rest0: bool, rest1: bool, has: tuple[bool, bool, boo
     T, jscale, hold0, hold1 = P[k * N], P[k * N + 1], P[k * N + 2], P[k * N + 3]
     G, R, D = F(w[:-1].T, w[1:].T, Pm)
     g = ca.vertcat(ca.vec(G), ca.sum2(D) + dwell[0] + dwell[1])
-    per_lb, per_ub = [], []
-    for j in range(_K):
-        for present in (has_tau, has_acc):
-            if present:
-                per_lb.append(-np.ones(n))
-                per_ub.append(np.ones(n))
-        if has_vel and 0 < j < _K - 1:
-            per_lb.append([-np.inf])
-            per_ub.append([1.0])
-    per_lb = np.concatenate(per_lb) if per_lb else np.zeros(0)
-    per_ub = np.concatenate(per_ub) if per_ub else np.zeros(0)
-    lbg = np.concatenate([np.tile(per_lb, N), [1.0]])
-    ubg = np.concatenate([np.tile(per_ub, N), [1.0]])
     nlp = {"x": x, "p": P, "f": (ca.sum2(R) + dwell[0] * hold0 + dwell[1] * hold1) * T / jscale, "g": g}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-9,
             "ipopt.acceptable_tol": 1e-6, "ipopt.max_iter": 500, "ipopt.mu_strategy": "adaptive",
-            "ipopt.constr_viol_tol": 1e-10, "ipopt.bound_relax_factor": 0.0, "expand": True}
+            "ipopt.constr_viol_tol": 1e-10, "ipopt.bound_relax_factor": 0.0, "expand": True,
+            # the constraints are already scaled to [-1, 1]: MUMPS' own scaling only costs time (~35 %)
+            "ipopt.mumps_scaling": 0, "ipopt.mumps_permuting_scaling": 0}
+    if warm:
+        opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+                     "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.mu_init": 1e-6})
     solver = ca.nlpsol("ruler", "ipopt", nlp, opts)
     lbx = np.full(N + 3, _W_MIN)
     lbx[0] = lbx[N] = 0.0
     lbx[N + 1:] = 0.0
-    entry = (solver, lbg, ubg, lbx)
+    entry = (solver, lbx)  # the constraints' bounds depend on the limits' factors: see _solve
     _SOLVERS[key] = entry
     return entry
+
+
+def _ruler_grid(jp: JointPath, N: int) -> np.ndarray | None:
+    """The NLP's grid of N intervals: :func:`arc_length_grid`, with its ``_END_COARSE`` intervals at
+    either end cut into ``_END_PIECES`` pieces growing geometrically (ratio ``_END_RATIO``) away
+    from the end (None if not increasing)."""
+    k, m = _END_COARSE, _END_PIECES
+    N0 = N - 2 * (m - k)
+    if N0 < 2 * k + 2:
+        return arc_length_grid(jp, N, max_points=N)
+    g = arc_length_grid(jp, N0, max_points=N0)
+    if g is None:
+        return None
+    fr = np.concatenate([[0.0], np.cumsum(_END_RATIO ** np.arange(m))])
+    fr /= fr[-1]
+    left = g[0] + (g[k] - g[0]) * fr
+    right = (g[-1] - (g[-1] - g[-1 - k]) * fr)[::-1]
+    grid = np.concatenate([left, g[k + 1: -1 - k], right])
+    return _snap_to_knots(jp, grid)
+
+
+def _snap_to_knots(jp: JointPath, grid: np.ndarray) -> np.ndarray | None:
+    """The grid with its point nearest to each interior knot of the path's curve moved onto it, when
+    the knots are at most half as many as the points (else, or when the moved grid would not
+    increase, the grid as it is; None if that does not increase): q'' of a cubic spline has a kink
+    at a knot, and a kink between the points where the limits are imposed breaks the acceleration
+    limit there."""
+    kn = getattr(jp.curve, "knots", None)
+    if kn is None:
+        return None if np.any(np.diff(grid) <= 0) else grid
+    kn = np.unique(np.asarray(kn, dtype=float).reshape(-1))
+    kn = kn[(kn > grid[0]) & (kn < grid[-1])]
+    g = grid.copy()
+    if 0 < len(kn) <= len(g) // 2:
+        i = np.clip(np.searchsorted(g, kn), 1, len(g) - 1)
+        i = np.where(np.abs(g[i - 1] - kn) < np.abs(g[i] - kn), i - 1, i)
+        i = np.clip(i, 1, len(g) - 2)  # the ends stay
+        g[i] = kn
+    if np.all(np.diff(g) > 0):
+        return g
+    return None if np.any(np.diff(grid) <= 0) else grid
 
 
 def _inv(lim: np.ndarray | None, n: int) -> np.ndarray:
@@ -367,7 +428,7 @@ def dynamic_ruler(
                                    f"{timing.duration_s:.4g} s: scored at that duration")
 
     # ---- the energy-optimal timing at T
-    grid = arc_length_grid(jp, intervals, max_points=intervals)
+    grid = _ruler_grid(jp, intervals)
     if grid is None:
         out.reason += "could not place an increasing grid on the path"
         return out
@@ -376,16 +437,24 @@ def dynamic_ruler(
     rest0 = bool(np.linalg.norm(jp.derivative(jp.domain[0], 1)) > tol_rest)
     rest1 = bool(np.linalg.norm(jp.derivative(jp.domain[1], 1)) > tol_rest)
     w0 = _initial_guess(jp, grid, T, timing)
-    factors = {k: np.ones(n) for k, v in limits.items() if v is not None}
+    # per interval and joint, the fraction of each limit the NLP imposes at the interval's points
+    factors = {k: np.full((len(grid) - 1, n), 1.0 - _MARGIN[k]) for k, v in limits.items() if v is not None}
+    margined = any(_MARGIN[k] > 0 for k in factors)
+    local, over_prev = 0, np.inf
     chk = None
     t_start = time.perf_counter()
     best: dict[str, Any] | None = None
     for attempt in range(1, max_attempts + 1):
-        sol = _solve(arm, jp, grid, w0, T, wt, {k: (None if v is None else v * factors.get(k, 1.0))
-                                                 for k, v in limits.items()}, rest0, rest1)
+        sol = _solve(arm, jp, grid, w0, T, wt, limits, factors, rest0, rest1,
+                     warm=None if best is None else best["sol"])
         out.solves, out.iterations = attempt, out.iterations + sol["iterations"]
         out.ipopt_status = sol["status"]
         if not sol["success"]:
+            if best is None and margined and attempt < max_attempts:
+                # T within the margin of the time-optimal duration: solve without it (the dense check decides)
+                factors = {k: np.ones_like(f) for k, f in factors.items()}
+                margined = False
+                continue
             if best is None:
                 out.solve_time_s = time.perf_counter() - t_start
                 if timing is None and any(v is not None for v in limits.values()):
@@ -412,18 +481,35 @@ def dynamic_ruler(
         best = {"grid": grid, "sd": sd, "chk": chk, "sol": sol}
         if not (chk.max_overshoot > tolerance) or attempt == max_attempts:
             break
-        refined = refine_grid(grid, chk.bad_intervals)
-        if out.refinements < max_refinements:
-            x_old = sd**2
-            grid_new = refined
-            w0 = np.concatenate([np.sqrt(np.interp(grid_new, grid, x_old)) * T / span, sol["dwell_s"] / T])
+        # a local back-off helps where a limit binds at the points; an overshoot it did not halve
+        # lies between them (a kink of the path, a coarse interval): refine
+        if local < _LOCAL_BACKOFFS and (local == 0 or chk.max_overshoot < 0.5 * over_prev):
+            # tighten each broken limit only in the intervals where it is broken, by the overshoot
+            # measured there (same grid: the cached solver, from the previous answer)
+            per = check_per_interval + 1
+            for k, v in limits.items():
+                if v is not None:
+                    x = {"velocity": chk.qd, "acceleration": chk.qdd, "torque": chk.tau}[k]
+                    o = (np.abs(x) / v - 1.0).reshape(len(grid) - 1, per, n).max(axis=1)
+                    broken = o > tolerance
+                    factors[k][broken] *= (1.0 - 0.25 * tolerance) / (1.0 + o[broken])
+            local += 1
+            over_prev = chk.max_overshoot
+            w0 = sol["x"]
+        elif out.refinements < max_refinements:
+            grid_new = _snap_to_knots(jp, refine_grid(grid, chk.bad_intervals))
+            w0 = np.concatenate([np.sqrt(np.interp(grid_new, grid, sd**2)) * T / span, sol["dwell_s"] / T])
+            # each new interval keeps the factors of the interval it was cut from
+            parent = np.searchsorted(grid, 0.5 * (grid_new[:-1] + grid_new[1:])) - 1
+            factors = {k: f[parent] for k, f in factors.items()}
             grid = grid_new
             out.refinements += 1
+            local = 0  # the new grid gets its own local back-offs
         else:
             for k, jo in chk.joint_overshoot.items():
                 if jo is not None:
                     broken = jo > tolerance
-                    factors[k][broken] *= (1.0 - 0.25 * tolerance) / (1.0 + jo[broken])
+                    factors[k][:, broken] *= (1.0 - 0.25 * tolerance) / (1.0 + jo[broken])
             w0 = sol["x"]
     out.solve_time_s = time.perf_counter() - t_start
     assert best is not None
@@ -458,8 +544,10 @@ def dynamic_ruler(
 
 
 def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: float, wt: np.ndarray,
-           limits: dict[str, np.ndarray | None], rest0: bool, rest1: bool) -> dict[str, Any]:
-    """One Ipopt solve of the ruler's NLP on a grid, from w0."""
+           limits: dict[str, np.ndarray | None], factors: dict[str, np.ndarray], rest0: bool,
+           rest1: bool, warm: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One Ipopt solve of the ruler's NLP on a grid, from w0; on interval i the NLP imposes
+    ``factors[k][i] * limits[k]`` (factors (N, n) per limit present)."""
     n = arm.n
     N = len(grid) - 1
     co = path_coefficients(arm, jp, grid)
@@ -472,17 +560,39 @@ def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: f
     blocks = ([np.hstack([co[k][:-1] for k in names])] + [np.hstack([c[k] for k in names]) for c in inner]
               + [np.hstack([co[k][1:] for k in names])])
     vlim = limits["velocity"]
-    iv = _inv(vlim, n)
+    ones = np.ones((N, n))
+    fv = factors.get("velocity", ones)
+    iv = np.zeros((N, n)) if vlim is None else 1.0 / (vlim * fv)  # (N, n)
     smid = np.stack([np.max((c["d1"] * iv) ** 2, axis=1) for c in inner], axis=1)  # (N, _K - 2)
     lims = np.concatenate([_inv(limits["torque"], n), _inv(limits["acceleration"], n), wt, [1.0 / T**2]])
     Pm = np.hstack([dsig[:, None], *blocks, np.repeat(lims[None, :], N, axis=0), smid])  # (N, k)
     hold = np.sum((wt * co["g"][[0, -1]]) ** 2, axis=1)  # holding still at either end, per second
     p = np.concatenate([Pm.reshape(-1), [T, jscale], hold])  # column-major k x N = row-major N x k
     has = tuple(limits[k] is not None for k in ("torque", "acceleration", "velocity"))
-    solver, lbg, ubg, lbx = _solver(N, n, rest0, rest1, has)
+    warm = warm if (warm is not None and len(warm["lam_x"]) == N + 3) else None
+    solver, lbx = _solver(N, n, rest0, rest1, has, warm is not None)
+    # the bounds of one interval's constraints, in the order of _interval_function
+    ub_parts = []
+    for j in range(_K):
+        for k in ("torque", "acceleration"):
+            if limits[k] is not None:
+                ub_parts.append(factors[k])
+        if vlim is not None and 0 < j < _K - 1:
+            ub_parts.append(np.full((N, 1), np.inf))  # marks the one-sided speed rows
+    if ub_parts:
+        ub = np.hstack(ub_parts)
+        lb = np.where(np.isinf(ub), -np.inf, -ub)
+        ub = np.where(np.isinf(ub), 1.0, ub)
+        lbg, ubg = np.concatenate([lb.reshape(-1), [1.0]]), np.concatenate([ub.reshape(-1), [1.0]])
+    else:
+        lbg = ubg = np.ones(1)
     # the speed limit at the grid points bounds w = T sigma_dot: |q'_j| w / T <= qd_max_j
-    with np.errstate(divide="ignore"):
-        ubx = T / np.max(np.abs(co["d1"]) * iv, axis=1) if vlim is not None else np.full(N + 1, np.inf)
+    if vlim is not None:
+        ivp = np.vstack([iv[:1], np.maximum(iv[:-1], iv[1:]), iv[-1:]])  # the tighter neighbour
+        with np.errstate(divide="ignore"):
+            ubx = T / np.max(np.abs(co["d1"]) * ivp, axis=1)
+    else:
+        ubx = np.full(N + 1, np.inf)
     ubx = np.where(np.isfinite(ubx), ubx, np.inf)
     if rest0:
         ubx[0] = 0.0
@@ -495,18 +605,25 @@ def _solve(arm: PlanarArm, jp: JointPath, grid: np.ndarray, w0: np.ndarray, T: f
     d0 = np.zeros(2) if len(w0) == N + 1 else w0[N + 1:]
     x0 = np.clip(np.concatenate([w0[: N + 1], d0]), lo, ubx)
     x0[1:N] = np.clip(np.maximum(x0[1:N], 10 * _W_MIN), None, ubx[1:N])
-    res = solver(x0=x0, p=p, lbg=lbg, ubg=ubg, lbx=lo, ubx=ubx)
+    kw = {} if warm is None else {"lam_x0": warm["lam_x"], "lam_g0": warm["lam_g"]}
+    res = solver(x0=x0, p=p, lbg=lbg, ubg=ubg, lbx=lo, ubx=ubx, **kw)
     st = solver.stats()
     status = str(st.get("return_status", ""))
     success = bool(st.get("success", False)) or status == "Solved_To_Acceptable_Level"
     xs = np.asarray(res["x"], dtype=float).reshape(-1)
+    if warm is not None and not (success and np.all(np.isfinite(xs))):
+        # the warm start's small barrier parameter can stall: the cold solver from the same point
+        cold = _solve(arm, jp, grid, w0, T, wt, limits, factors, rest0, rest1)
+        cold["iterations"] += int(st.get("iter_count", 0))
+        return cold
     w, dwell = xs[: N + 1], np.maximum(xs[N + 1:], 0.0) * T
     lam = float(np.asarray(res["lam_g"]).reshape(-1)[-1])
     f_scaled = float(res["f"])
     return {"w": np.maximum(w, 0.0), "dwell_s": dwell, "x": xs, "success": success and bool(np.all(np.isfinite(w))),
             "status": status,
             "iterations": int(st.get("iter_count", 0)), "f": f_scaled * jscale, "f_scaled": f_scaled,
-            "lam_duration": lam}
+            "lam_duration": lam, "lam_x": np.asarray(res["lam_x"], dtype=float).reshape(-1),
+            "lam_g": np.asarray(res["lam_g"], dtype=float).reshape(-1)}
 
 
 def _dwell_trajectory(tr: Trajectory, hold: np.ndarray, d0: float, d1: float, eps: float = 1e-9) -> Trajectory:
