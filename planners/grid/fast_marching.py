@@ -43,15 +43,21 @@ from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from planners.base import Budget, Plan, Planner, PlannerOptions, PlanStatus, register_planner
-from planners.grid.lattice import NODE_CHUNK, check_grid_memory, lattice_shape
+from planners.grid.lattice import NODE_CHUNK, build_threads, check_grid_memory, lattice_shape
+from planners.grid.path_repair import relax_path, repair_path, supports_repair
 from planners.problem import Problem
 
+BAND_FACTOR = 1.02  # narrow band = this x the cost of a valid coarse path (see _path_bound)
+BAND_MIN_NODES = 200_000
+BOUND_COARSENING = 5  # the bound's lattice spacing / the grid's
+RELAX_STEP = 0.125  # relax_path's largest move, in grid spacings
 RATE_FLOOR = 1e-6  # relative to max c: speed = 1 / max(c, RATE_FLOOR * max c)
 # bytes per grid node: valid, rate/speed, phi (+mask), travel time (+mask) and scikit-fmm's own
 # arrays (flags, heap index, distance), measured ~ 60 B on this version; gradients (n x 8 B)
@@ -66,11 +72,17 @@ class FastMarchingOptions(PlannerOptions):
         resolution_deg: grid spacing h on every joint, degrees (> 0).
         order: 1 or 2, the order of scikit-fmm's upwind stencil.
         step_fraction: descent step as a fraction of h (0 < f <= 1).
+        relax_rounds: rounds of :func:`planners.grid.path_repair.relax_path` on the descended
+            path (each move checked, the cost never rises); 0: the descended path as it is.
+        narrow_band: bound scikit-fmm's front by a valid coarse path's cost (the value at
+            the start and the path are unchanged, see :func:`value_function`); False: the whole grid.
     """
 
     resolution_deg: float = 3.0
     order: int = 2
     step_fraction: float = 0.5
+    relax_rounds: int = 30
+    narrow_band: bool = True
 
     def __post_init__(self) -> None:
         r = self.resolution_deg
@@ -81,6 +93,11 @@ class FastMarchingOptions(PlannerOptions):
         f = self.step_fraction
         if isinstance(f, bool) or not isinstance(f, int | float) or not (0 < f <= 1):
             raise ValueError(f"step_fraction must be in (0, 1], got {f!r}")
+        r = self.relax_rounds
+        if isinstance(r, bool) or not isinstance(r, int) or r < 0:
+            raise ValueError(f"relax_rounds must be a whole number >= 0, got {r!r}")
+        if not isinstance(self.narrow_band, bool):
+            raise ValueError(f"narrow_band must be true or false, got {self.narrow_band!r}")
 
 
 @dataclass
@@ -127,35 +144,65 @@ class ValueField:
 
 def evaluate_nodes(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h: float,
                    deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Validity (N,) bool and cost rate (N,) of every grid node, in chunks; raises TimeoutError at the deadline."""
+    """Validity (N,) bool and cost rate (N,) of every grid node; raises TimeoutError at the deadline.
+
+    In chunks of ``NODE_CHUNK`` nodes, on the lattice build's threads (:func:`build_threads`) for a
+    plain :class:`Problem` (the torque kernel and numpy release the GIL; each chunk writes only
+    its own slice, so the result does not depend on the threads).
+    """
     N = int(np.prod(shape, dtype=np.int64))
     valid = np.zeros(N, dtype=bool)
     rate = np.zeros(N)
     own = type(problem).is_valid is Problem.is_valid and type(problem).static_cost_rate is Problem.static_cost_rate
-    for a in range(0, N, NODE_CHUNK):
+
+    def chunk(a: int) -> None:
         if deadline is not None and time.perf_counter() > deadline:
             raise TimeoutError
-        idx = np.arange(a, min(a + NODE_CHUNK, N))
-        q = q_lo + np.stack(np.unravel_index(idx, shape), axis=-1) * h
+        b = min(a + NODE_CHUNK, N)
+        q = q_lo + np.stack(np.unravel_index(np.arange(a, b), shape), axis=-1) * h
         if own:
             tau = problem.arm.static_torques(q)
             clear = problem.link_clearances(q, depth=False) if problem.obstacles else None
-            valid[idx] = problem.valid_from(q, tau, clear)
-            rate[idx] = problem.cost_rate_from(tau)
+            valid[a:b] = problem.valid_from(q, tau, clear)
+            rate[a:b] = problem.cost_rate_from(tau)
         else:
-            valid[idx] = problem.is_valid(q)
-            rate[idx] = problem.static_cost_rate(q)
+            valid[a:b] = problem.is_valid(q)
+            rate[a:b] = problem.static_cost_rate(q)
+
+    starts = range(0, N, NODE_CHUNK)
+    threads = min(build_threads(), len(starts) // 2) if own else 1
+    if threads > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            futures = [pool.submit(chunk, a) for a in starts]
+            try:
+                for fu in futures:
+                    fu.result()
+            except BaseException:
+                for fu in futures:
+                    fu.cancel()
+                raise
+    else:
+        for a in starts:
+            chunk(a)
     return valid, rate
 
 
 def value_function(problem: Problem, resolution_rad: float, order: int = 2,
-                   deadline: float | None = None, align_goal: bool = True) -> ValueField:
+                   deadline: float | None = None, align_goal: bool = True, narrow: float = 0.0) -> ValueField:
     """u on the grid of spacing ``resolution_rad`` (see the module docstring). Raises ValueError if too large.
 
     ``align_goal``: the grid is q_goal + k h (inside the bounds), so the source sits on a node and
     looks the same at every spacing; its error is then a smooth function of h, which Richardson's
     extrapolation needs (with nodes at q_min + k h the 4.5 / 3 / 2 deg values on thesis-lift were
     not monotone). False: nodes at q_min + k h, like the lattice.
+
+    ``narrow``: a bound B on u, (N·m)^2·rad (0: none). scikit-fmm then stops its front once
+    the smallest tentative value exceeds B (its ``narrow`` band, on the travel time B - c(goal) r0):
+    fast marching freezes nodes in increasing order of u and never changes a frozen value,
+    so every node with u <= B gets exactly the value of the unbounded run, and the others are
+    left inf. What a caller reads below B is therefore unchanged; a *valid* node with u = inf
+    it reads may be one the band cut off (``descend`` counts those, the planner then reruns
+    without the band).
     """
     import skfmm
 
@@ -185,115 +232,64 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     phi_m = np.ma.MaskedArray(phi, mask=~vmask)
     used = int(order)
     fallback = ""
+    c_goal = float(problem.static_cost_rate(problem.goal))
+    band = max(float(narrow) - c_goal * r0, 0.0) if narrow and narrow > 0 else 0.0
+    if narrow and narrow > 0 and band == 0.0:
+        band = 1e-300  # a bound below the source's own value: only the source's neighbours
     try:
-        t = skfmm.travel_time(phi_m, speed, dx=h, order=used)
+        t = skfmm.travel_time(phi_m, speed, dx=h, order=used, narrow=band)
     except (RuntimeError, ValueError) as exc:
         if used == 1:
             raise
         fallback = str(exc)
         used = 1
-        t = skfmm.travel_time(phi_m, speed, dx=h, order=1)
+        t = skfmm.travel_time(phi_m, speed, dx=h, order=1, narrow=band)
     del phi, phi_m, speed
     u = np.ma.filled(np.ma.masked_invalid(t), np.inf).astype(np.float64)
     u[~vmask] = np.inf
-    c_goal = float(problem.static_cost_rate(problem.goal))
     u = np.where(np.isfinite(u), u + c_goal * r0, np.inf)
     stats = {"fmm_time_s": time.perf_counter() - t0 - t_nodes, "node_time_s": t_nodes,
              "grid_nodes": int(valid.size), "grid_shape": list(shape), "valid_fraction": float(valid.mean()),
-             "source_radius_rad": r0, "rate_floor": floor, "order_used": used}
+             "source_radius_rad": r0, "rate_floor": floor, "order_used": used,
+             "narrow_band": float(narrow) if narrow and narrow > 0 else 0.0}
     if fallback:
         stats["order_fallback"] = f"order 2 failed ({fallback}); order 1 used"
     return ValueField(shape=tuple(shape), q_lo=q_lo, h=h, valid=vmask, u=u, order=used, stats=stats)
 
 
-def _gradient(u: np.ndarray, h: float) -> list[np.ndarray]:
-    """Finite-difference gradient of u over finite values: central, one-sided next to inf, 0 where neither.
-
-    nan where u itself is not finite. With errors silenced: inf - inf is dropped by the mask.
-    """
-    out = []
-    for a in range(u.ndim):
-        fin = np.isfinite(u)
-        up = np.full(u.shape, np.nan)
-        dn = np.full(u.shape, np.nan)
-        sl_hi = [slice(None)] * u.ndim
-        sl_lo = [slice(None)] * u.ndim
-        sl_hi[a] = slice(1, None)
-        sl_lo[a] = slice(None, -1)
-        hi, lo = tuple(sl_hi), tuple(sl_lo)
-        both = fin[hi] & fin[lo]
-        with np.errstate(invalid="ignore"):
-            diff = np.where(both, u[hi] - u[lo], np.nan) / h  # (u[k+1] - u[k]) / h at k in lo
-        up[lo] = diff  # forward difference at k
-        dn[hi] = diff  # backward difference at k+1
-        g = np.where(np.isnan(up), dn, np.where(np.isnan(dn), up, 0.5 * (up + dn)))
-        g[np.isnan(g)] = 0.0  # both neighbours on this axis masked: the front cannot move along it here
-        g[~fin] = np.nan
-        out.append(g)
-    return out
-
-
-class _Descent:
-    """Multilinear interpolation of the gradient field, over corners where it is defined."""
-
-    def __init__(self, field_: ValueField) -> None:
-        self.f = field_
-        self.g = np.stack(_gradient(field_.u, field_.h), axis=-1)  # shape + (n,)
-
-    def direction(self, q: np.ndarray) -> np.ndarray | None:
-        corners, w = self.f._corners(q)
-        gv = self.g[tuple(corners.T)]  # (2^n, n)
-        ok = np.all(np.isfinite(gv), axis=1)
-        if not np.any(ok):
-            return None
-        w = w + 1e-12  # see ValueField.value
-        gr = (w[ok, None] * gv[ok]).sum(axis=0) / np.sum(w[ok])
-        nrm = float(np.linalg.norm(gr))
-        if nrm <= 0 or not np.isfinite(nrm):
-            return None
-        return -gr / nrm
-
-
 def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
             deadline: float | None = None) -> tuple[np.ndarray | None, str]:
-    """The path from the start down u to the goal, (k, n) rad, or (None, reason)."""
+    """The path from the start down u to the goal, (k, n) rad, or (None, reason).
+
+    Compiled (:func:`planners.grid.fmm_descent.descend_kernel`): gradients are finite
+    differences interpolated where the descent goes, not full-grid arrays. The number of
+    touched valid nodes with u = inf goes to ``field_.stats["band_hits"]`` (see
+    :func:`value_function`'s ``narrow``).
+    """
+    from planners.grid.fmm_descent import NO_GRADIENT, REACHED, descend_kernel
+
     h = field_.h
     step = step_fraction * h
-    desc = _Descent(field_)
-    q = np.asarray(problem.start, float).copy()
+    start = np.asarray(problem.start, float).copy()
     goal = np.asarray(problem.goal, float)
-    pts = [q.copy()]
-    u0 = field_.value(q)
+    u0 = field_.value(start)
     length_bound = 4.0 * u0 / max(field_.stats.get("rate_floor", 1e-12), 1e-300)
     max_steps = int(min(length_bound / step, 50 * sum(field_.shape) / step_fraction)) + 10
     lo, hi = np.asarray(problem.q_min, float), np.asarray(problem.q_max, float)
-    u_cur = u0
-    for it in range(max_steps):
-        if np.linalg.norm(q - goal) <= 1.5 * h:
-            break
-        if deadline is not None and it % 64 == 0 and time.perf_counter() > deadline:
-            return None, "time limit reached during the descent"
-        d1 = desc.direction(q)
-        if d1 is None:
-            return None, f"the descent met no defined gradient at {np.round(np.rad2deg(q), 3).tolist()} deg"
-        near = np.linalg.norm(q - goal) <= 4.0 * h
-        s_ = step
-        for _ in range(5 if near else 1):
-            mid = np.clip(q + 0.5 * s_ * d1, lo, hi)
-            d2 = desc.direction(mid)
-            qn = np.clip(q + s_ * (d2 if d2 is not None else d1), lo, hi)
-            u_new = field_.value(qn)
-            if not near or u_new < u_cur:
-                break
-            s_ *= 0.5  # near the source u must decrease: halve the step when it does not
-        else:
-            break  # stalled in the source's neighbourhood, where u is least accurate: join straight
-        q, u_cur = qn, u_new
-        pts.append(q.copy())
-    else:
+    pts = np.empty((max_steps + 2, len(field_.shape)))
+    hits = np.zeros(1, dtype=np.int64)
+    outcome, m = descend_kernel(field_.u.reshape(-1), field_.valid.reshape(-1), np.asarray(field_.shape, np.int64),
+                                np.asarray(field_.q_lo, float), float(h), start, goal, lo, hi, float(step),
+                                max_steps, pts, hits)
+    field_.stats["band_hits"] = int(hits[0])
+    if deadline is not None and time.perf_counter() > deadline:
+        return None, "time limit reached during the descent"
+    if outcome == NO_GRADIENT:
+        q = pts[m - 1]
+        return None, f"the descent met no defined gradient at {np.round(np.rad2deg(q), 3).tolist()} deg"
+    if outcome != REACHED:
         return None, f"the descent did not reach the goal within {max_steps} steps"
-    pts.append(goal.copy())
-    return np.asarray(pts), ""
+    return pts[:m].copy(), ""
 
 
 def descend_on_nodes(problem: Problem, field_: ValueField, deadline: float | None = None
@@ -360,37 +356,95 @@ class FastMarchingPlanner(Planner):
         o = self.options
         t0 = time.perf_counter()
         deadline = budget.deadline(t0)
+        h = float(np.deg2rad(o.resolution_deg))
+        stats: dict[str, Any] = {}
+        bound = _path_bound(problem, o, deadline, stats) if o.narrow_band else math.inf
+        narrow = BAND_FACTOR * bound if math.isfinite(bound) else 0.0
         try:
-            fld = value_function(problem, float(np.deg2rad(o.resolution_deg)), o.order, deadline)
+            fld = value_function(problem, h, o.order, deadline, narrow=narrow)
         except TimeoutError:
-            return Plan(status=PlanStatus.TIMEOUT,
+            return Plan(status=PlanStatus.TIMEOUT, stats=stats,
                         message=f"time limit ({budget.time_limit_s:g} s) reached while evaluating the grid")
-        stats: dict[str, Any] = {**fld.stats, "resolution_deg": float(o.resolution_deg), "order": o.order}
+        stats.update({**fld.stats, "resolution_deg": float(o.resolution_deg), "order": o.order})
+        t1 = time.perf_counter()
         u_start = fld.value(problem.start)
+        path, why = descend(problem, fld, o.step_fraction, deadline) if np.isfinite(u_start) else (None, "")
+        if narrow and (not np.isfinite(u_start) or fld.stats.get("band_hits", 0) > 0):
+            # the band cut off a node the descent reads (or the start itself): the unbounded run decides
+            stats["narrow_band_rerun"] = True
+            try:
+                fld = value_function(problem, h, o.order, deadline)
+            except TimeoutError:
+                return Plan(status=PlanStatus.TIMEOUT, stats=stats,
+                            message=f"time limit ({budget.time_limit_s:g} s) reached while evaluating the grid")
+            stats.update({**fld.stats, "fmm_time_s": stats["fmm_time_s"] + fld.stats["fmm_time_s"],
+                          "node_time_s": stats["node_time_s"] + fld.stats["node_time_s"]})
+            t1 = time.perf_counter()
+            u_start = fld.value(problem.start)
+            path, why = descend(problem, fld, o.step_fraction, deadline) if np.isfinite(u_start) else (None, "")
         stats["u_start"] = u_start
         if not np.isfinite(u_start):
             return Plan(status=PlanStatus.FAILED, stats=stats,
                         message=f"start and goal are not connected on the {o.resolution_deg:g} deg grid: "
                                 "the front from the goal never reached the start's cell (u is infinite there)")
-        if time.perf_counter() > deadline:
-            return Plan(status=PlanStatus.TIMEOUT, stats=stats,
-                        message=f"time limit ({budget.time_limit_s:g} s) reached after the fast marching")
-        t1 = time.perf_counter()
-        path, why = descend(problem, fld, o.step_fraction, deadline)
         stats["descent_time_s"] = time.perf_counter() - t1
         if path is None:
             status = PlanStatus.TIMEOUT if "time limit" in why else PlanStatus.FAILED
             return Plan(status=status, stats=stats, message=why)
         stats["descent"] = "gradient"
+        stats["repair_pushed"] = stats["repair_inserted"] = 0
         if not problem.path_valid(path):
-            # the interpolated gradient cut a corner of the valid set: fall back to the node descent
+            # the interpolated gradient cut a corner of the valid set: repair it locally, else the node descent
             stats["gradient_path_cost"] = problem.path_static_cost_exact(path)
-            path, why = descend_on_nodes(problem, fld, deadline)
-            stats["descent"] = "nodes"
-            if path is None or not problem.path_valid(path):
-                return Plan(status=PlanStatus.FAILED, stats=stats,
-                            message="neither the gradient path (it cuts a corner of the valid set) nor the node "
-                                    f"descent is a valid motion{': ' + why if why else ''}; try a finer resolution")
+            rep = repair_path(problem, path) if supports_repair(problem) else None
+            if rep is not None:
+                stats["repair_pushed"], stats["repair_inserted"] = rep.pushed, rep.inserted
+            if rep is not None and rep.path is not None:
+                path = rep.path
+            else:
+                if rep is not None:
+                    stats["repair_failed"] = rep.message
+                path, why = descend_on_nodes(problem, fld, deadline)
+                stats["descent"] = "nodes"
+                if path is None or not problem.path_valid(path):
+                    return Plan(status=PlanStatus.FAILED, stats=stats,
+                                message="neither the gradient path (it cuts a corner of the valid set) nor the node "
+                                        f"descent is a valid motion{': ' + why if why else ''}; "
+                                        "try a finer resolution")
+        stats["descent_cost"] = problem.path_static_cost_exact(path)
+        stats["relax_moves"] = 0
+        if o.relax_rounds > 0 and time.perf_counter() < deadline:
+            t2 = time.perf_counter()
+            relaxed, moves = relax_path(problem, path, RELAX_STEP * h, o.relax_rounds)
+            stats["relax_time_s"] = time.perf_counter() - t2
+            if moves and problem.path_valid(relaxed):
+                path, stats["relax_moves"] = relaxed, moves
         cost = problem.path_static_cost_exact(path)
         stats["descent_points"] = len(path)
         return Plan(status=PlanStatus.EXACT, waypoints=path, cost=cost, stats=stats)
+
+
+def _path_bound(problem: Problem, o: FastMarchingOptions, deadline: float, stats: dict[str, Any]) -> float:
+    """The exact cost of a cheap valid path (``dijkstra`` at ``BOUND_COARSENING`` x the spacing), or inf.
+
+    Only on grids of at least ``BAND_MIN_NODES`` nodes (below, the bound costs about what the band saves).
+    Any valid path costs at least the optimum, and fast marching's u at the start lies within a
+    few per cent above it, so ``BAND_FACTOR`` x this bound is a band that usually holds the start;
+    when it does not, the planner reruns without it (see :func:`value_function`), so the bound
+    decides only the time, never the result.
+    """
+    from planners.base import get_planner
+
+    h = float(np.deg2rad(o.resolution_deg))
+    shape = lattice_shape(np.asarray(problem.q_min, float), np.asarray(problem.q_max, float), h)
+    if int(np.prod(shape, dtype=np.int64)) < BAND_MIN_NODES or type(problem).is_valid is not Problem.is_valid:
+        return math.inf
+    t0 = time.perf_counter()
+    left = deadline - t0
+    plan = get_planner("dijkstra", resolution_deg=BOUND_COARSENING * o.resolution_deg).plan(
+        problem, Budget(max(min(left, 60.0), 1e-3)))
+    ok = plan.solved and plan.waypoints is not None and problem.path_valid(plan.waypoints)
+    bound = float(problem.path_static_cost_exact(plan.waypoints)) if ok else math.inf
+    stats["bound_cost"] = bound
+    stats["bound_time_s"] = time.perf_counter() - t0
+    return bound
