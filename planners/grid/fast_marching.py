@@ -81,7 +81,7 @@ class FastMarchingOptions(PlannerOptions):
     resolution_deg: float = 3.0
     order: int = 2
     step_fraction: float = 0.5
-    relax_rounds: int = 30
+    relax_rounds: int = 10
     narrow_band: bool = True
 
     def __post_init__(self) -> None:
@@ -216,14 +216,13 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     t_nodes = time.perf_counter() - t0
     n = len(shape)
     r0 = h * max(1.0, 0.5 * math.sqrt(n) * 1.01)
-    axes = [q_lo[a] + np.arange(shape[a]) * h - problem.goal[a] for a in range(n)]
     d2 = np.zeros(shape)
     for a in range(n):
         sh = [1] * n
         sh[a] = shape[a]
-        d2 = d2 + axes[a].reshape(sh) ** 2
-    phi = np.sqrt(d2) - r0
-    del d2
+        d2 += ((q_lo[a] + np.arange(shape[a]) * h - problem.goal[a]) ** 2).reshape(sh)
+    phi = np.sqrt(d2, out=d2)
+    phi -= r0
     vmask = valid.reshape(shape)
     cmax = float(rate[valid].max()) if valid.any() else 1.0
     floor = RATE_FLOOR * cmax if cmax > 0 else 1.0
@@ -245,9 +244,10 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
         used = 1
         t = skfmm.travel_time(phi_m, speed, dx=h, order=1, narrow=band)
     del phi, phi_m, speed
-    u = np.ma.filled(np.ma.masked_invalid(t), np.inf).astype(np.float64)
-    u[~vmask] = np.inf
-    u = np.where(np.isfinite(u), u + c_goal * r0, np.inf)
+    u = np.ma.filled(t, np.inf) if np.ma.isMaskedArray(t) else np.asarray(t)
+    u = np.asarray(u, dtype=np.float64)
+    u[~np.isfinite(u) | ~vmask] = np.inf
+    u += c_goal * r0  # inf stays inf
     stats = {"fmm_time_s": time.perf_counter() - t0 - t_nodes, "node_time_s": t_nodes,
              "grid_nodes": int(valid.size), "grid_shape": list(shape), "valid_fraction": float(valid.mean()),
              "source_radius_rad": r0, "rate_floor": floor, "order_used": used,

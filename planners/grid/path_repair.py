@@ -7,8 +7,8 @@ cut that corner by a few millimetres (shelf at 2 deg: link 3 up to 4.5 mm into t
 segments the certified check rejects:
 
 1. every such point (start and goal excepted) whose margin G(q) is below ``target`` is pushed
-   along grad G (central differences, step ``FD_STEP_RAD``) by Newton steps on G = target,
-   staying inside the joint bounds;
+   along grad G (central differences, step ``FD_STEP_RAD``) less its component along the
+   path, by Newton steps on G = target, staying inside the joint bounds;
 2. every segment still rejected gets its midpoint, pushed the same way;
 
 and repeats, so the rejected stretch is resampled ever finer until each of its segments is a
@@ -31,7 +31,9 @@ from planners.problem import Problem
 
 FD_STEP_RAD = 1e-6  # central differences of the margin: smooth pieces, errors ~1e-12 in G
 PUSH_TARGET_M = 1e-3  # clearance a pushed point gets (and 1e-3 relative torque margin)
-PUSH_ITERATIONS = 12
+PUSH_TARGET_GROWTH = 16.0  # a point's target grows to at most this x PUSH_TARGET_M
+PUSH_ITERATIONS = 24
+PUSH_MAX_STEP_RAD = float(np.deg2rad(0.5))  # longest Newton step of a push
 
 
 @dataclass
@@ -67,17 +69,25 @@ def margins(problem: Problem, q: np.ndarray) -> np.ndarray:
     return g
 
 
-def push_points(problem: Problem, q: np.ndarray, target: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def push_points(problem: Problem, q: np.ndarray, target: float | np.ndarray | None = None,
+                tangents: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Move each configuration of q ((m, n)) whose margin is below ``target`` until it reaches it.
 
+    ``tangents`` ((m, n), the path's direction at each point): the push follows grad G with its
+    component along the path removed, so that points move off the path sideways instead of
+    sliding along it onto their neighbours (where that leaves nothing, the whole gradient).
     Returns (moved q, (m,) bool: which were moved). A point whose gradient vanishes stays.
     """
     q = np.array(q, dtype=float, copy=True).reshape(-1, problem.n)
     reach = float(np.sum(problem.arm.lengths))
-    tgt = float(target) if target is not None else min(PUSH_TARGET_M / reach, PUSH_TARGET_M)
+    base = min(PUSH_TARGET_M / reach, PUSH_TARGET_M)
+    tgt = np.broadcast_to(np.asarray(base if target is None else target, dtype=float), (len(q),))
     lo, hi = np.asarray(problem.q_min, float), np.asarray(problem.q_max, float)
     moved = np.zeros(len(q), dtype=bool)
     n = problem.n
+    if tangents is not None:
+        tangents = np.asarray(tangents, dtype=float).reshape(-1, n)
+        tangents = tangents / np.maximum(np.linalg.norm(tangents, axis=1, keepdims=True), 1e-300)
     eye = np.eye(n) * FD_STEP_RAD
     for _ in range(PUSH_ITERATIONS):
         g = margins(problem, q)
@@ -92,17 +102,33 @@ def push_points(problem: Problem, q: np.ndarray, target: float | None = None) ->
         grad = np.where(width > 0, (gp[:, :n] - gp[:, n:]) / np.where(width > 0, width, 1.0), 0.0)
         # at a joint bound, a component pointing out of the box cannot be followed
         grad = np.where((qs >= hi) & (grad > 0) | (qs <= lo) & (grad < 0), 0.0, grad)
+        if tangents is not None:
+            tl = tangents[low]
+            side = grad - np.sum(grad * tl, axis=1, keepdims=True) * tl
+            use = np.sum(side * side, axis=1) > 1e-6 * np.sum(grad * grad, axis=1)
+            grad = np.where(use[:, None], side, grad)
         gg = np.sum(grad * grad, axis=1)
         ok = gg > 0
-        step = np.where(ok, (tgt - g[low]) * 1.25 / np.where(ok, gg, 1.0), 0.0)  # 25 % past the target
+        step = np.where(ok, (tgt[low] - g[low]) * 1.25 / np.where(ok, gg, 1.0), 0.0)  # 25 % past the target
+        # damped: G is only piecewise smooth (another constraint or face takes over), so no long jumps
+        step = np.minimum(step, PUSH_MAX_STEP_RAD / np.sqrt(np.where(ok, gg, 1.0)))
         q[low] = np.clip(qs + step[:, None] * grad, lo, hi)
         moved[np.flatnonzero(low)[ok]] = True
     return q, moved
 
 
 def repair_path(problem: Problem, path: np.ndarray, max_rounds: int = 10) -> RepairResult:
-    """Make ``path`` ((k, n), start and goal valid) certified valid by local pushes and midpoints (module docstring)."""
+    """Make ``path`` ((k, n), start and goal valid) certified valid by local pushes and midpoints (module docstring).
+
+    Each point has its own margin target, ``PUSH_TARGET_M`` at first; a point that ends a segment
+    still rejected after the push gets twice its target the next round (a chord between two
+    points just clear of a corner can still cut it: the farther they stand off, the less it can),
+    up to ``PUSH_TARGET_GROWTH`` x the first.
+    """
     P = np.array(path, dtype=float, copy=True)
+    reach = float(np.sum(problem.arm.lengths))
+    base = min(PUSH_TARGET_M / reach, PUSH_TARGET_M)
+    tg = np.full(len(P), base)
     pushed = inserted = 0
     for r in range(max_rounds):
         ok = np.asarray(problem.motion_valid(P[:-1], P[1:]), dtype=bool)
@@ -112,13 +138,17 @@ def repair_path(problem: Problem, path: np.ndarray, max_rounds: int = 10) -> Rep
         ends = np.unique(np.concatenate([bad, bad + 1]))
         ends = ends[(ends > 0) & (ends < len(P) - 1)]
         if ends.size:
-            P[ends], mv = push_points(problem, P[ends])
+            P[ends], mv = push_points(problem, P[ends], tg[ends], tangents=P[ends + 1] - P[ends - 1])
             pushed += int(mv.sum())
         ok = np.asarray(problem.motion_valid(P[:-1], P[1:]), dtype=bool)
         bad = np.flatnonzero(~ok)
         if bad.size:
-            mids, _ = push_points(problem, 0.5 * (P[bad] + P[bad + 1]))
+            tg[bad] = np.minimum(2.0 * tg[bad], PUSH_TARGET_GROWTH * base)
+            tg[bad + 1] = np.minimum(2.0 * tg[bad + 1], PUSH_TARGET_GROWTH * base)
+            tmid = np.maximum(tg[bad], tg[bad + 1])
+            mids, _ = push_points(problem, 0.5 * (P[bad] + P[bad + 1]), tmid, tangents=P[bad + 1] - P[bad])
             P = np.insert(P, bad + 1, mids, axis=0)
+            tg = np.insert(tg, bad + 1, tmid)
             inserted += int(bad.size)
     ok = np.asarray(problem.motion_valid(P[:-1], P[1:]), dtype=bool)
     if ok.all():
@@ -149,6 +179,7 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
         free &= np.asarray(window, dtype=bool)
     eye = np.eye(n) * FD_STEP_RAD
     seg = problem.segment_static_cost_exact
+    steps = np.array([step_rad, step_rad / 4, step_rad / 16])
     kept = 0
     for _ in range(rounds):
         moved_round = 0
@@ -157,27 +188,32 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
             if idx.size == 0:
                 continue
             a, q, b = P[idx - 1], P[idx], P[idx + 1]
-            c0 = seg(a, q) + seg(q, b)
-            probe = np.concatenate([q[:, None, :] + eye, q[:, None, :] - eye], axis=1)  # (m, 2n, n)
-            cp = seg(a[:, None, :], probe) + seg(probe, b[:, None, :])
-            grad = (cp[:, :n] - cp[:, n:]) / (2 * FD_STEP_RAD)
+            # the point itself and its 2n probes: one call for both segments of all of them
+            probe = np.concatenate([q[:, None, :], q[:, None, :] + eye, q[:, None, :] - eye], axis=1)  # (m, 2n+1, n)
+            cp = seg(np.stack([np.broadcast_to(a[:, None, :], probe.shape), probe]),
+                     np.stack([probe, np.broadcast_to(b[:, None, :], probe.shape)])).sum(axis=0)
+            c0 = cp[:, 0]
+            grad = (cp[:, 1:n + 1] - cp[:, n + 1:]) / (2 * FD_STEP_RAD)
             gn = np.linalg.norm(grad, axis=1)
             d = -grad / np.where(gn > 0, gn, 1.0)[:, None]
-            done = gn <= 0
-            best = q.copy()
-            for s in (step_rad, step_rad / 4, step_rad / 16):
-                trial = np.clip(q + s * d, lo, hi)
-                better = ~done & (seg(a, trial) + seg(trial, b) < c0)
-                if not better.any():
-                    continue
-                j = np.flatnonzero(better)
-                ok = (np.asarray(problem.motion_valid(a[j], trial[j]), dtype=bool)
-                      & np.asarray(problem.motion_valid(trial[j], b[j]), dtype=bool))
-                best[j[ok]] = trial[j[ok]]
-                done[j[ok]] = True
-            m = np.any(best != q, axis=1)
-            P[idx[m]] = best[m]
-            moved_round += int(m.sum())
+            trial = np.clip(q[:, None, :] + steps[None, :, None] * d[:, None, :], lo, hi)  # (m, 3, n)
+            ta = np.broadcast_to(a[:, None, :], trial.shape)
+            tb = np.broadcast_to(b[:, None, :], trial.shape)
+            ct = seg(np.stack([ta, trial]), np.stack([trial, tb])).sum(axis=0)  # (m, 3)
+            better = (ct < c0[:, None]) & (gn > 0)[:, None]
+            i, j = np.nonzero(better)
+            if i.size == 0:
+                continue
+            ok = np.zeros(better.shape, dtype=bool)
+            qa = np.concatenate([ta[i, j], trial[i, j]])
+            qb = np.concatenate([trial[i, j], tb[i, j]])
+            v = np.asarray(problem.motion_valid(qa, qb), dtype=bool)
+            ok[i, j] = v[:i.size] & v[i.size:]
+            has = ok.any(axis=1)
+            first = np.argmax(ok, axis=1)  # the longest accepted step
+            sel = np.flatnonzero(has)
+            P[idx[sel]] = trial[sel, first[sel]]
+            moved_round += int(sel.size)
         kept += moved_round
         if moved_round == 0:
             break
