@@ -19,18 +19,47 @@ length weight 0), where the speed 1 / c is infinite; c is floored at ``RATE_FLOO
 which changes any path's cost by at most that floor times its length (reported in the stats;
 a smaller floor, 1e-9, made scikit-fmm leave the start's node unreached on two-link at 2 deg).
 
+Nodes. Validity and rate of every node come from the problem's batched functions (torques and
+clearances once per node), in chunks on the lattice build's threads (:func:`evaluate_nodes`).
+
+Band. Fast marching freezes nodes in increasing order of u and never changes a frozen value,
+and the path needs u only below about u(start). On grids of at least ``BAND_MIN_NODES`` nodes
+the planner first finds a cheap valid path (``dijkstra`` at ``BOUND_COARSENING`` x the
+spacing; its exact cost U is at least the optimum, and u(start) lies a few per cent above the
+optimum) and stops scikit-fmm's front once it passes ``BAND_FACTOR`` x U (its ``narrow``
+option): every node below gets exactly the unbounded run's value. If the descent reads a valid
+node the band left at inf (or the start's cell is unreached), the planner reruns without the
+band, so the band changes the time only, never u(start) or the path (``narrow_band = false``
+turns it off; ``stats["narrow_band_rerun"]`` says when it was rerun). It saves the 10-35 % of
+the grid above u(start) (the start hangs low, so most of the grid lies below it).
+
 Path. From the start, steps of ``step_fraction`` x h against the gradient of u (second-order
 Runge-Kutta on the normalised field), the gradient being interpolated (multilinear) from
-finite differences over valid nodes only (one-sided next to a mask). The descent stops within
+finite differences over valid nodes only (one-sided next to a mask), computed only where the
+descent goes (:mod:`planners.grid.fmm_descent`, compiled). The descent stops within
 1.5 h of the goal, or when it stalls within 4 h of it: the source's neighbourhood, where
 scikit-fmm's gradient is poorest (two-link at 6 deg oscillated there); a step there that does
 not lower u is halved up to 5 times (far from the goal u can be flat where c ~ 0, so no such
 test). It is joined to the goal by a straight segment, so the path starts and ends exactly
-at the start and goal. The path is then checked with ``problem.path_valid`` and costed
-with the exact closed form (``problem.path_static_cost_exact``); the status is exact only
-when it is valid. When the gradient path cuts a corner of the valid set (shelf at 2 deg),
-the planner falls back to a descent from node to neighbouring node of least u, each move
-checked (:func:`descend_on_nodes`, ``stats["descent"] = "nodes"``).
+at the start and goal. The path is then checked with ``problem.path_valid``.
+
+Corner cuts. The optimum hugs the boundary of the valid set where it wraps around an obstacle,
+and between nodes the interpolated path can cut that corner by millimetres (shelf at 2 deg:
+link 3 up to 4.5 mm into the board over 6 of 444 segments). Such a path is repaired locally
+(:func:`planners.grid.path_repair.repair_path`: the points of the rejected segments are pushed
+sideways out of the invalid set along the gradient of the validity margin, rejected segments
+get pushed midpoints, until every segment is certified), keeping fast marching's accuracy
+(shelf 2 deg: +0.02 % after relaxation, where the node descent was +20 %). Only when the
+repair gives up does the planner fall back to a descent from node to neighbouring node of
+least u, each move checked (:func:`descend_on_nodes`, ``stats["descent"] = "nodes"``).
+
+Relaxation. Last, ``relax_rounds`` rounds of a checked elastic band
+(:func:`planners.grid.path_repair.relax_path`) move interior points against the gradient of
+their two segments' exact cost, keeping a move only when it lowers that cost and both
+segments stay certified: the cost never rises (2 deg: thesis-lift +0.31 % -> +0.19 %, two-link
++0.08 % -> +0.02 % of the continuous optimum). The returned path is costed by the exact closed
+form (``problem.path_static_cost_exact``); its status is exact only when it is certified valid.
+``stats["u_start"]`` stays the value of the grid, unchanged by repair and relaxation.
 
 Known limits of scikit-fmm (its issues 18, 28, 37, 80): order 2 can raise "Negative
 discriminant" on rough speed fields (the planner then reruns order 1 and says so in the
