@@ -26,8 +26,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from planners.problem import Problem
+from planners.problem.static_cost import pair_weights, segment_cost
 
 FD_STEP_RAD = 1e-6  # central differences of the margin: smooth pieces, errors ~1e-12 in G
 PUSH_TARGET_M = 1e-3  # clearance a pushed point gets (and 1e-3 relative torque margin)
@@ -163,7 +165,7 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
 
     An elastic band: in alternate half-rounds the even, then the odd interior points (so that
     no two moved points share a segment) each try a move of ``step_rad``, ``step_rad`` / 4 or
-    ``step_rad`` / 16 against the finite-difference gradient of the cost of their two
+    ``step_rad`` / 16 against the (forward) finite-difference gradient of the cost of their two
     segments (exact closed form), and keep the longest one that lowers that cost while both
     segments stay certified valid motions. The total cost therefore never rises. ``window``:
     (k,) bool, the points allowed to move (default all interior ones). Returns (path, moves kept).
@@ -177,9 +179,9 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
     free[1:-1] = True
     if window is not None:
         free &= np.asarray(window, dtype=bool)
-    eye = np.eye(n) * FD_STEP_RAD
-    seg = problem.segment_static_cost_exact
     steps = np.array([step_rad, step_rad / 4, step_rad / 16])
+    pw = pair_weights(problem.arm.gravity_coefficients(), problem.torque_weight)
+    lw = float(problem.length_weight)
     kept = 0
     for _ in range(rounds):
         moved_round = 0
@@ -187,27 +189,16 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
             idx = np.flatnonzero(free & (np.arange(k) % 2 == parity))
             if idx.size == 0:
                 continue
-            a, q, b = P[idx - 1], P[idx], P[idx + 1]
-            # the point itself and its 2n probes: one call for both segments of all of them
-            probe = np.concatenate([q[:, None, :], q[:, None, :] + eye, q[:, None, :] - eye], axis=1)  # (m, 2n+1, n)
-            cp = seg(np.stack([np.broadcast_to(a[:, None, :], probe.shape), probe]),
-                     np.stack([probe, np.broadcast_to(b[:, None, :], probe.shape)])).sum(axis=0)
-            c0 = cp[:, 0]
-            grad = (cp[:, 1:n + 1] - cp[:, n + 1:]) / (2 * FD_STEP_RAD)
-            gn = np.linalg.norm(grad, axis=1)
-            d = -grad / np.where(gn > 0, gn, 1.0)[:, None]
-            trial = np.clip(q[:, None, :] + steps[None, :, None] * d[:, None, :], lo, hi)  # (m, 3, n)
-            ta = np.broadcast_to(a[:, None, :], trial.shape)
-            tb = np.broadcast_to(b[:, None, :], trial.shape)
-            ct = seg(np.stack([ta, trial]), np.stack([trial, tb])).sum(axis=0)  # (m, 3)
-            better = (ct < c0[:, None]) & (gn > 0)[:, None]
+            trial = np.empty((idx.size, len(steps), n))
+            better = np.zeros((idx.size, len(steps)), dtype=np.bool_)
+            _relax_trials(P, idx, lo, hi, steps, pw, lw, FD_STEP_RAD, trial, better)
             i, j = np.nonzero(better)
             if i.size == 0:
                 continue
             ok = np.zeros(better.shape, dtype=bool)
-            qa = np.concatenate([ta[i, j], trial[i, j]])
-            qb = np.concatenate([trial[i, j], tb[i, j]])
-            v = np.asarray(problem.motion_valid(qa, qb), dtype=bool)
+            ti = trial[i, j]
+            v = np.asarray(problem.motion_valid(np.concatenate([P[idx[i] - 1], ti]),
+                                                np.concatenate([ti, P[idx[i] + 1]])), dtype=bool)
             ok[i, j] = v[:i.size] & v[i.size:]
             has = ok.any(axis=1)
             first = np.argmax(ok, axis=1)  # the longest accepted step
@@ -218,3 +209,43 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
         if moved_round == 0:
             break
     return P, kept
+
+
+@njit(cache=True, nogil=True)
+def _relax_trials(P, idx, lo, hi, steps, pw, lw, fd, trial, better):  # pragma: no cover - compiled
+    """For each point P[idx[r]]: its trial moves (steps along minus the finite-difference gradient of
+    the exact cost of its two segments, clipped to the bounds) into trial[r], and which lower that cost."""
+    n = P.shape[1]
+    qa = np.empty(2 * n)
+    qb = np.empty(2 * n)
+    g = np.empty(n)
+    for r in range(idx.shape[0]):
+        i = idx[r]
+        for a in range(n):
+            qa[a] = P[i - 1, a]
+            qa[n + a] = P[i, a]
+            qb[a] = P[i, a]
+            qb[n + a] = P[i + 1, a]
+        c0 = segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb)
+        gn = 0.0
+        for a in range(n):  # forward differences: 2n segment costs, not 4n
+            x = P[i, a]
+            qa[n + a] = x + fd
+            qb[a] = x + fd
+            cp = segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb)
+            qa[n + a] = x
+            qb[a] = x
+            g[a] = (cp - c0) / fd
+            gn += g[a] * g[a]
+        gn = np.sqrt(gn)
+        for s in range(steps.shape[0]):
+            for a in range(n):
+                x = P[i, a] - steps[s] * g[a] / gn if gn > 0 else P[i, a]
+                x = min(max(x, lo[a]), hi[a])
+                trial[r, s, a] = x
+                qa[n + a] = x
+                qb[a] = x
+            better[r, s] = gn > 0 and segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb) < c0
+            for a in range(n):
+                qa[n + a] = P[i, a]
+                qb[a] = P[i, a]
