@@ -49,15 +49,17 @@ link 3 up to 4.5 mm into the board over 6 of 444 segments). Such a path is repai
 (:func:`planners.grid.path_repair.repair_path`: the points of the rejected segments are pushed
 sideways out of the invalid set along the gradient of the validity margin, rejected segments
 get pushed midpoints, until every segment is certified), keeping fast marching's accuracy
-(shelf 2 deg: +0.02 % after relaxation, where the node descent was +20 %). Only when the
+(shelf 2 deg: the repaired path +0.56 % above the continuous optimum's earlier estimate, 6308.3,
+-0.10 % after relaxation; the node descent it replaces was +20 %). Only when the
 repair gives up does the planner fall back to a descent from node to neighbouring node of
 least u, each move checked (:func:`descend_on_nodes`, ``stats["descent"] = "nodes"``).
 
 Relaxation. Last, ``relax_rounds`` rounds of a checked elastic band
 (:func:`planners.grid.path_repair.relax_path`) move interior points against the gradient of
 their two segments' exact cost, keeping a move only when it lowers that cost and both
-segments stay certified: the cost never rises (2 deg: thesis-lift +0.31 % -> +0.19 %, two-link
-+0.08 % -> +0.02 % of the continuous optimum). The returned path is costed by the exact closed
+segments stay certified: the cost never rises (2 deg, 10 rounds, against the continuous optimum:
+thesis-lift +0.31 % -> +0.19 %, heavy-lift +0.07 % -> +0.02 %, two-link +0.08 % -> +0.02 %;
+it converges slowly, by diffusion: shelf at 3 deg +3.2 % -> +1.8 %, +0.04 % after 100 rounds). The returned path is costed by the exact closed
 form (``problem.path_static_cost_exact``); its status is exact only when it is certified valid.
 ``stats["u_start"]`` stays the value of the grid, unchanged by repair and relaxation.
 
