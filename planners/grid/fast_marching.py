@@ -59,8 +59,9 @@ Relaxation. Last, ``relax_rounds`` rounds of a checked elastic band
 their two segments' exact cost, keeping a move only when it lowers that cost and both
 segments stay certified: the cost never rises (2 deg, 10 rounds, against the continuous optimum:
 thesis-lift +0.31 % -> +0.19 %, heavy-lift +0.07 % -> +0.02 %, two-link +0.08 % -> +0.02 %;
-it converges slowly, by diffusion: shelf at 3 deg +3.2 % -> +1.8 %, +0.04 % after 100 rounds). The returned path is costed by the exact closed
-form (``problem.path_static_cost_exact``); its status is exact only when it is certified valid.
+it converges slowly, by diffusion: shelf at 3 deg +3.2 % -> +1.8 %, +0.04 % after 100 rounds).
+The returned path is costed by the exact closed form (``problem.path_static_cost_exact``); its
+status is exact only when it is certified valid.
 ``stats["u_start"]`` stays the value of the grid, unchanged by repair and relaxation.
 
 Known limits of scikit-fmm (its issues 18, 28, 37, 80): order 2 can raise "Negative
@@ -419,6 +420,7 @@ class FastMarchingPlanner(Planner):
                         message=f"start and goal are not connected on the {o.resolution_deg:g} deg grid: "
                                 "the front from the goal never reached the start's cell (u is infinite there)")
         stats["descent_time_s"] = time.perf_counter() - t1
+        stats["band_hits"] = int(fld.stats.get("band_hits", 0))
         if path is None:
             status = PlanStatus.TIMEOUT if "time limit" in why else PlanStatus.FAILED
             return Plan(status=status, stats=stats, message=why)
@@ -479,3 +481,13 @@ def _path_bound(problem: Problem, o: FastMarchingOptions, deadline: float, stats
     stats["bound_cost"] = bound
     stats["bound_time_s"] = time.perf_counter() - t0
     return bound
+
+
+def warmup() -> None:
+    """Compile (or load from numba's cache) what the planner runs compiled: the descent, the relaxation's
+    trials and, for the band's bound, the lattice search (the runner calls this before timing)."""
+    from planners.grid import fmm_descent, lattice, path_repair
+
+    fmm_descent.warmup()
+    path_repair.warmup()
+    lattice.warmup()

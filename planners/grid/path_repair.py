@@ -249,3 +249,12 @@ def _relax_trials(P, idx, lo, hi, steps, pw, lw, fd, trial, better):  # pragma: 
             for a in range(n):
                 qa[n + a] = P[i, a]
                 qb[a] = P[i, a]
+
+
+def warmup() -> None:
+    """Compile (or load from numba's cache) the relaxation's trial kernel, for n = 2 and 3."""
+    for n in (2, 3):
+        P = np.zeros((3, n))
+        P[2] = 1.0
+        _relax_trials(P, np.array([1], dtype=np.int64), np.full(n, -2.0), np.full(n, 2.0), np.array([0.1, 0.01]),
+                      np.eye(n), 0.0, FD_STEP_RAD, np.empty((1, 2, n)), np.zeros((1, 2), dtype=np.bool_))
