@@ -26,12 +26,15 @@ Band. Fast marching freezes nodes in increasing order of u and never changes a f
 and the path needs u only below about u(start). On grids of at least ``BAND_MIN_NODES`` nodes
 the planner first finds a cheap valid path (``dijkstra`` at ``BOUND_COARSENING`` x the
 spacing; its exact cost U is at least the optimum, and u(start) lies a few per cent above the
-optimum) and stops scikit-fmm's front once it passes ``BAND_FACTOR`` x U (its ``narrow``
-option): every node below gets exactly the unbounded run's value. If the descent reads a valid
-node the band left at inf (or the start's cell is unreached), the planner reruns without the
-band, so the band changes the time only, never u(start) or the path (``narrow_band = false``
-turns it off; ``stats["narrow_band_rerun"]`` says when it was rerun). It saves the 10-35 % of
-the grid above u(start) (the start hangs low, so most of the grid lies below it).
+optimum) and stops scikit-fmm's front once it passes B = ``BAND_FACTOR`` x U plus
+``BAND_START_CELLS`` sqrt(n) h c(start), the start's neighbourhood the descent reads (its
+``narrow`` option): every node below B gets exactly the unbounded run's value. If the descent
+reads a valid node the band left at inf (or the start's cell is unreached), and that node's
+connected component of valid nodes holds a frozen one (else the front never gets there, band
+or not), the planner reruns without the band; so the band changes the time only, never
+u(start) or the path (``narrow_band = false`` turns it off; ``stats["narrow_band_rerun"]``
+says when it was rerun). It saves the 10-20 % of the grid above B on the shipped scenarios
+(their start hangs low, so most of the grid lies below u(start)).
 
 Path. From the start, steps of ``step_fraction`` x h against the gradient of u (second-order
 Runge-Kutta on the normalised field), the gradient being interpolated (multilinear) from
@@ -40,8 +43,10 @@ descent goes (:mod:`planners.grid.fmm_descent`, compiled). The descent stops wit
 1.5 h of the goal, or when it stalls within 4 h of it: the source's neighbourhood, where
 scikit-fmm's gradient is poorest (two-link at 6 deg oscillated there); a step there that does
 not lower u is halved up to 5 times (far from the goal u can be flat where c ~ 0, so no such
-test). It is joined to the goal by a straight segment, so the path starts and ends exactly
-at the start and goal. The path is then checked with ``problem.path_valid``.
+test); anywhere, a step into a cell with no finite corner (into an obstacle, where no gradient
+is defined) is halved likewise. If the descent still meets no gradient, the node descent below
+takes over (``stats["gradient_failed"]``). It is joined to the goal by a straight segment, so
+the path starts and ends exactly at the start and goal. The path is then checked with ``problem.path_valid``.
 
 Corner cuts. The optimum hugs the boundary of the valid set where it wraps around an obstacle,
 and between nodes the interpolated path can cut that corner by millimetres (shelf at 2 deg:
@@ -86,7 +91,8 @@ from planners.grid.lattice import NODE_CHUNK, build_threads, check_grid_memory, 
 from planners.grid.path_repair import relax_path, repair_path, supports_repair
 from planners.problem import Problem
 
-BAND_FACTOR = 1.02  # narrow band = this x the cost of a valid coarse path (see _path_bound)
+BAND_FACTOR = 1.05  # narrow band = this x the cost of a valid coarse path (see _path_bound) ...
+BAND_START_CELLS = 4.0  # ... + this x sqrt(n) h c(start): the start's neighbourhood the descent reads
 BAND_MIN_NODES = 200_000
 BOUND_COARSENING = 5  # the bound's lattice spacing / the grid's
 RELAX_STEP = 0.125  # relax_path's largest move, in grid spacings
@@ -290,13 +296,14 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
 
 
 def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
-            deadline: float | None = None) -> tuple[np.ndarray | None, str]:
+            deadline: float | None = None, reached: np.ndarray | None = None) -> tuple[np.ndarray | None, str]:
     """The path from the start down u to the goal, (k, n) rad, or (None, reason).
 
     Compiled (:func:`planners.grid.fmm_descent.descend_kernel`): gradients are finite
     differences interpolated where the descent goes, not full-grid arrays. The number of
     touched valid nodes with u = inf goes to ``field_.stats["band_hits"]`` (see
-    :func:`value_function`'s ``narrow``).
+    :func:`value_function`'s ``narrow``); ``reached`` (shape, bool): count only those among
+    these nodes (default: every valid node).
     """
     from planners.grid.fmm_descent import NO_GRADIENT, REACHED, descend_kernel
 
@@ -310,7 +317,8 @@ def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
     lo, hi = np.asarray(problem.q_min, float), np.asarray(problem.q_max, float)
     pts = np.empty((max_steps + 2, len(field_.shape)))
     hits = np.zeros(1, dtype=np.int64)
-    outcome, m = descend_kernel(field_.u.reshape(-1), field_.valid.reshape(-1), np.asarray(field_.shape, np.int64),
+    mask = field_.valid if reached is None else reached
+    outcome, m = descend_kernel(field_.u.reshape(-1), mask.reshape(-1), np.asarray(field_.shape, np.int64),
                                 np.asarray(field_.q_lo, float), float(h), start, goal, lo, hi, float(step),
                                 max_steps, pts, hits)
     field_.stats["band_hits"] = int(hits[0])
@@ -391,7 +399,11 @@ class FastMarchingPlanner(Planner):
         h = float(np.deg2rad(o.resolution_deg))
         stats: dict[str, Any] = {}
         bound = _path_bound(problem, o, deadline, stats) if o.narrow_band else math.inf
-        narrow = BAND_FACTOR * bound if math.isfinite(bound) else 0.0
+        # the descent reads nodes up to ~2 cells around its points, and u falls along it: the band must
+        # also hold the start's neighbourhood, u(start) + about 2 sqrt(n) h c(start)
+        c_start = float(problem.static_cost_rate(np.asarray(problem.start, float)))
+        margin = BAND_START_CELLS * math.sqrt(problem.n) * h * c_start
+        narrow = BAND_FACTOR * bound + margin if math.isfinite(bound) else 0.0
         try:
             fld = value_function(problem, h, o.order, deadline, narrow=narrow)
         except TimeoutError:
@@ -402,7 +414,18 @@ class FastMarchingPlanner(Planner):
         u_start = fld.value(problem.start)
         path, why = descend(problem, fld, o.step_fraction, deadline) if np.isfinite(u_start) else (None, "")
         if narrow and (not np.isfinite(u_start) or fld.stats.get("band_hits", 0) > 0):
-            # the band cut off a node the descent reads (or the start itself): the unbounded run decides
+            # a valid node the descent reads is inf: cut off by the band, or in a pocket the front never
+            # reaches (no node of its connected component is frozen; inf in the unbounded run too)
+            reach = _frozen_components(fld)
+            if np.isfinite(u_start):
+                path, why = descend(problem, fld, o.step_fraction, deadline, reached=reach)
+                cut = fld.stats["band_hits"] > 0
+            else:
+                corners, _ = fld._corners(np.asarray(problem.start, float))
+                cut = bool(np.any(reach[tuple(corners.T)]))
+        else:
+            cut = False
+        if cut:
             stats["narrow_band_rerun"] = True
             try:
                 fld = value_function(problem, h, o.order, deadline)
@@ -421,12 +444,20 @@ class FastMarchingPlanner(Planner):
                                 "the front from the goal never reached the start's cell (u is infinite there)")
         stats["descent_time_s"] = time.perf_counter() - t1
         stats["band_hits"] = int(fld.stats.get("band_hits", 0))
-        if path is None:
-            status = PlanStatus.TIMEOUT if "time limit" in why else PlanStatus.FAILED
-            return Plan(status=status, stats=stats, message=why)
-        stats["descent"] = "gradient"
         stats["repair_pushed"] = stats["repair_inserted"] = 0
-        if not problem.path_valid(path):
+        if path is None and "time limit" in why:
+            return Plan(status=PlanStatus.TIMEOUT, stats=stats, message=why)
+        if path is None:
+            # the gradient led into a cell with no finite corner (inside an obstacle): the node descent
+            stats["gradient_failed"] = why
+            path, why2 = descend_on_nodes(problem, fld, deadline)
+            stats["descent"] = "nodes"
+            if path is None or not problem.path_valid(path):
+                status = PlanStatus.TIMEOUT if "time limit" in why2 else PlanStatus.FAILED
+                return Plan(status=status, stats=stats, message=f"{why}; the node descent: {why2 or 'invalid path'}")
+        else:
+            stats["descent"] = "gradient"
+        if stats["descent"] == "gradient" and not problem.path_valid(path):
             # the interpolated gradient cut a corner of the valid set: repair it locally, else the node descent
             stats["gradient_path_cost"] = problem.path_static_cost_exact(path)
             rep = repair_path(problem, path) if supports_repair(problem) else None
@@ -455,6 +486,16 @@ class FastMarchingPlanner(Planner):
         cost = problem.path_static_cost_exact(path)
         stats["descent_points"] = len(path)
         return Plan(status=PlanStatus.EXACT, waypoints=path, cost=cost, stats=stats)
+
+
+def _frozen_components(fld: ValueField) -> np.ndarray:
+    """(shape) bool: valid nodes whose connected component (axis neighbours, fast marching's stencil) has a
+    node of finite u. Outside them u is inf with or without a band (the front cannot get there)."""
+    from scipy import ndimage
+
+    labels, _ = ndimage.label(fld.valid, structure=ndimage.generate_binary_structure(fld.valid.ndim, 1))
+    hit = np.unique(labels[np.isfinite(fld.u)])
+    return np.isin(labels, hit[hit > 0])
 
 
 def _path_bound(problem: Problem, o: FastMarchingOptions, deadline: float, stats: dict[str, Any]) -> float:

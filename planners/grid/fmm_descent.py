@@ -173,19 +173,23 @@ def descend_kernel(u, valid, shape, q_lo, h, start, goal, lo, hi, step, max_step
         s_ = step
         moved = False
         u_new = np.inf
-        for _ in range(5 if near else 1):
+        for _ in range(5):
             for a in range(n):
                 mid[a] = min(max(q[a] + 0.5 * s_ * d1[a], lo[a]), hi[a])
             ok2 = interp_direction(u, valid, shape, strides, q_lo, h, mid, k0, t, g, acc, d2, hits)
             for a in range(n):
                 qn[a] = min(max(q[a] + s_ * (d2[a] if ok2 else d1[a]), lo[a]), hi[a])
             u_new = interp_value(u, valid, shape, strides, q_lo, h, qn, k0, t, hits)
-            if not near or u_new < u_cur:
+            if math.isfinite(u_new) and (not near or u_new < u_cur):
                 moved = True
                 break
-            s_ *= 0.5  # near the source u must decrease: halve the step when it does not
+            # near the source u must decrease; anywhere, a step into a cell with no finite corner
+            # (into an obstacle) would leave no gradient: halve the step
+            s_ *= 0.5
         if not moved:
-            break  # stalled in the source's neighbourhood, where u is least accurate: join straight
+            if near:
+                break  # stalled in the source's neighbourhood, where u is least accurate: join straight
+            return NO_GRADIENT, m
         for a in range(n):
             q[a] = qn[a]
             pts[m, a] = q[a]
