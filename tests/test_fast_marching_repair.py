@@ -174,3 +174,19 @@ def test_new_fast_marching_options_are_validated():
             get_planner("fast_marching", **bad)
     plan = get_planner("fast_marching", resolution_deg=6, relax_rounds=0).plan(load_scenario("two-link"))
     assert plan.status is PlanStatus.EXACT and plan.stats["relax_moves"] == 0
+
+
+def test_a_gradient_that_runs_into_an_obstacle_falls_back_to_the_node_descent():
+    """A random cluttered problem where the interpolated gradient leads into a cell with no finite corner.
+
+    Before, the planner failed there; now the node descent takes over. Oracle: ``dijkstra`` on the
+    same spacing (its lattice path; the node descent follows u on the same 3^n - 1 stencil).
+    """
+    from benchmarks.perf.optimality import random_cluttered_problem
+
+    p = random_cluttered_problem(2)
+    plan = get_planner("fast_marching", resolution_deg=4).plan(p)
+    assert "no defined gradient" in plan.stats["gradient_failed"]
+    assert plan.status is PlanStatus.EXACT and plan.stats["descent"] == "nodes" and p.path_valid(plan.waypoints)
+    d = get_planner("dijkstra", resolution_deg=4).plan(p)
+    assert d.solved and p.path_static_cost_exact(plan.waypoints) <= 1.1 * d.cost
