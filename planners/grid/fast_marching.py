@@ -148,6 +148,7 @@ class ValueField:
         u: (shape) float64 value to the goal, (N·m)^2·rad; inf where masked or unreached.
         order: the stencil order actually used (2 can fall back to 1).
         stats: seconds, floors, fallbacks.
+        rate: (N,) node cost rates, (N·m)^2 (kept so that a rerun need not evaluate the nodes again).
     """
 
     shape: tuple[int, ...]
@@ -157,6 +158,7 @@ class ValueField:
     u: np.ndarray
     order: int
     stats: dict[str, Any] = field(default_factory=dict)
+    rate: np.ndarray | None = field(default=None, repr=False)
 
     def value(self, q: np.ndarray) -> float:
         """u at a configuration by multilinear interpolation over the finite corners; inf if none."""
@@ -226,7 +228,8 @@ def evaluate_nodes(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h
 
 
 def value_function(problem: Problem, resolution_rad: float, order: int = 2,
-                   deadline: float | None = None, align_goal: bool = True, narrow: float = 0.0) -> ValueField:
+                   deadline: float | None = None, align_goal: bool = True, narrow: float = 0.0,
+                   nodes: tuple[np.ndarray, np.ndarray] | None = None) -> ValueField:
     """u on the grid of spacing ``resolution_rad`` (see the module docstring). Raises ValueError if too large.
 
     ``align_goal``: the grid is q_goal + k h (inside the bounds), so the source sits on a node and
@@ -241,6 +244,9 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     left inf. What a caller reads below B is therefore unchanged; a *valid* node with u = inf
     it reads may be one the band cut off (``descend`` counts those, the planner then reruns
     without the band).
+
+    ``nodes``: (valid (N,) bool, rate (N,)) of this grid from an earlier call (same problem,
+    spacing and alignment), instead of evaluating them again.
     """
     import skfmm
 
@@ -250,7 +256,7 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     q_lo = goal - np.floor((goal - qmin) / h + 1e-9) * h if align_goal else qmin.copy()
     shape = lattice_shape(q_lo, qmax, h)
     check_grid_memory(shape, FMM_BYTES_PER_NODE + 8 * len(shape), "fast marching grid")
-    valid, rate = evaluate_nodes(problem, shape, q_lo, h, deadline)
+    valid, rate = nodes if nodes is not None else evaluate_nodes(problem, shape, q_lo, h, deadline)
     t_nodes = time.perf_counter() - t0
     n = len(shape)
     r0 = h * max(1.0, 0.5 * math.sqrt(n) * 1.01)
@@ -292,7 +298,7 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
              "narrow_band": float(narrow) if narrow and narrow > 0 else 0.0}
     if fallback:
         stats["order_fallback"] = f"order 2 failed ({fallback}); order 1 used"
-    return ValueField(shape=tuple(shape), q_lo=q_lo, h=h, valid=vmask, u=u, order=used, stats=stats)
+    return ValueField(shape=tuple(shape), q_lo=q_lo, h=h, valid=vmask, u=u, order=used, stats=stats, rate=rate)
 
 
 def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
@@ -428,12 +434,12 @@ class FastMarchingPlanner(Planner):
         if cut:
             stats["narrow_band_rerun"] = True
             try:
-                fld = value_function(problem, h, o.order, deadline)
+                fld = value_function(problem, h, o.order, deadline, nodes=(fld.valid.reshape(-1), fld.rate))
             except TimeoutError:
                 return Plan(status=PlanStatus.TIMEOUT, stats=stats,
                             message=f"time limit ({budget.time_limit_s:g} s) reached while evaluating the grid")
             stats.update({**fld.stats, "fmm_time_s": stats["fmm_time_s"] + fld.stats["fmm_time_s"],
-                          "node_time_s": stats["node_time_s"] + fld.stats["node_time_s"]})
+                          "node_time_s": stats["node_time_s"] + fld.stats["node_time_s"], "narrow_band": narrow})
             t1 = time.perf_counter()
             u_start = fld.value(problem.start)
             path, why = descend(problem, fld, o.step_fraction, deadline) if np.isfinite(u_start) else (None, "")
