@@ -1,0 +1,260 @@
+"""Local repair of a near-valid path: push the points of its invalid segments back into the valid set.
+
+A path descended from a grid value function (``fast_marching``) follows the optimum, which
+hugs the boundary of the valid set around an obstacle's corner; between the grid's nodes it can
+cut that corner by a few millimetres (shelf at 2 deg: link 3 up to 4.5 mm into the board over
+6 of 444 segments). Rather than discard it, :func:`repair_path` moves only the points of the
+segments the certified check rejects:
+
+1. every such point (start and goal excepted) whose margin G(q) is below ``target`` is pushed
+   along grad G (central differences, step ``FD_STEP_RAD``) less its component along the
+   path, by Newton steps on G = target, staying inside the joint bounds;
+2. every segment still rejected gets its midpoint, pushed the same way;
+
+and repeats, so the rejected stretch is resampled ever finer until each of its segments is a
+certified valid motion (``problem.motion_valid``), or gives up after ``max_rounds``.
+
+The margin is the smallest of the links' signed clearances (penetration depth inside a box)
+over the arm's reach, and of the relative static torque margins (tau_max - |tau|) / tau_max:
+dimensionless, continuous, and positive only where the configuration is valid. The repaired
+path is at most the pushes' size away from the original one, so its cost changes by
+O(depth); it is certified like any other path by the caller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from planners.problem import Problem
+from planners.problem.static_cost import pair_weights, segment_cost
+
+FD_STEP_RAD = 1e-6  # central differences of the margin: smooth pieces, errors ~1e-12 in G
+PUSH_TARGET_M = 1e-3  # clearance a pushed point gets (and 1e-3 relative torque margin)
+PUSH_TARGET_GROWTH = 16.0  # a point's target grows to at most this x PUSH_TARGET_M
+PUSH_ITERATIONS = 24
+PUSH_MAX_STEP_RAD = float(np.deg2rad(0.5))  # longest Newton step of a push
+
+
+@dataclass
+class RepairResult:
+    """A repaired path and what it took.
+
+    Attributes:
+        path: (k, n) rad, or None when the repair gave up.
+        rounds: resampling rounds used; pushed: points moved; inserted: midpoints added.
+        message: why it gave up ('' on success).
+    """
+
+    path: np.ndarray | None
+    rounds: int
+    pushed: int
+    inserted: int
+    message: str = ""
+
+
+def supports_repair(problem: Problem) -> bool:
+    """The margin is built from the problem's own torque and clearance functions: not for overridden validity."""
+    return type(problem).is_valid is Problem.is_valid
+
+
+def margins(problem: Problem, q: np.ndarray) -> np.ndarray:
+    """G(q), dimensionless (see the module docstring); (..., n) -> (...). Positive means valid (inside bounds)."""
+    q = np.asarray(q, dtype=float)
+    tau = problem.arm.static_torques(q)
+    g = np.min((problem.tau_max - np.abs(tau)) / problem.tau_max, axis=-1)
+    if problem.obstacles:
+        reach = float(np.sum(problem.arm.lengths))
+        g = np.minimum(g, np.min(problem.link_clearances(q, depth=True), axis=-1) / reach)
+    return g
+
+
+def push_points(problem: Problem, q: np.ndarray, target: float | np.ndarray | None = None,
+                tangents: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Move each configuration of q ((m, n)) whose margin is below ``target`` until it reaches it.
+
+    ``tangents`` ((m, n), the path's direction at each point): the push follows grad G with its
+    component along the path removed, so that points move off the path sideways instead of
+    sliding along it onto their neighbours (where that leaves nothing, the whole gradient).
+    Returns (moved q, (m,) bool: which were moved). A point whose gradient vanishes stays.
+    """
+    q = np.array(q, dtype=float, copy=True).reshape(-1, problem.n)
+    reach = float(np.sum(problem.arm.lengths))
+    base = min(PUSH_TARGET_M / reach, PUSH_TARGET_M)
+    tgt = np.broadcast_to(np.asarray(base if target is None else target, dtype=float), (len(q),))
+    lo, hi = np.asarray(problem.q_min, float), np.asarray(problem.q_max, float)
+    moved = np.zeros(len(q), dtype=bool)
+    n = problem.n
+    if tangents is not None:
+        tangents = np.asarray(tangents, dtype=float).reshape(-1, n)
+        tangents = tangents / np.maximum(np.linalg.norm(tangents, axis=1, keepdims=True), 1e-300)
+    eye = np.eye(n) * FD_STEP_RAD
+    for _ in range(PUSH_ITERATIONS):
+        g = margins(problem, q)
+        low = g < tgt
+        if not low.any():
+            break
+        qs = q[low]
+        probe = np.clip(np.concatenate([qs[:, None, :] + eye, qs[:, None, :] - eye], axis=1), lo, hi)
+        gp = margins(problem, probe)  # (m, 2n)
+        span = probe[:, :n, :] - probe[:, n:, :]
+        width = np.einsum("mii->mi", span)
+        grad = np.where(width > 0, (gp[:, :n] - gp[:, n:]) / np.where(width > 0, width, 1.0), 0.0)
+        # at a joint bound, a component pointing out of the box cannot be followed
+        grad = np.where((qs >= hi) & (grad > 0) | (qs <= lo) & (grad < 0), 0.0, grad)
+        if tangents is not None:
+            tl = tangents[low]
+            side = grad - np.sum(grad * tl, axis=1, keepdims=True) * tl
+            use = np.sum(side * side, axis=1) > 1e-6 * np.sum(grad * grad, axis=1)
+            grad = np.where(use[:, None], side, grad)
+        gg = np.sum(grad * grad, axis=1)
+        ok = gg > 0
+        step = np.where(ok, (tgt[low] - g[low]) * 1.25 / np.where(ok, gg, 1.0), 0.0)  # 25 % past the target
+        # damped: G is only piecewise smooth (another constraint or face takes over), so no long jumps
+        step = np.minimum(step, PUSH_MAX_STEP_RAD / np.sqrt(np.where(ok, gg, 1.0)))
+        q[low] = np.clip(qs + step[:, None] * grad, lo, hi)
+        moved[np.flatnonzero(low)[ok]] = True
+    return q, moved
+
+
+def repair_path(problem: Problem, path: np.ndarray, max_rounds: int = 10) -> RepairResult:
+    """Make ``path`` ((k, n), start and goal valid) certified valid by local pushes and midpoints (module docstring).
+
+    Each point has its own margin target, ``PUSH_TARGET_M`` at first; a point that ends a segment
+    still rejected after the push gets twice its target the next round (a chord between two
+    points just clear of a corner can still cut it: the farther they stand off, the less it can),
+    up to ``PUSH_TARGET_GROWTH`` x the first.
+    """
+    P = np.array(path, dtype=float, copy=True)
+    reach = float(np.sum(problem.arm.lengths))
+    base = min(PUSH_TARGET_M / reach, PUSH_TARGET_M)
+    tg = np.full(len(P), base)
+    pushed = inserted = 0
+    for r in range(max_rounds):
+        ok = np.asarray(problem.motion_valid(P[:-1], P[1:]), dtype=bool)
+        if ok.all():
+            return RepairResult(P, r, pushed, inserted)
+        bad = np.flatnonzero(~ok)
+        ends = np.unique(np.concatenate([bad, bad + 1]))
+        ends = ends[(ends > 0) & (ends < len(P) - 1)]
+        if ends.size:
+            P[ends], mv = push_points(problem, P[ends], tg[ends], tangents=P[ends + 1] - P[ends - 1])
+            pushed += int(mv.sum())
+        ok = np.asarray(problem.motion_valid(P[:-1], P[1:]), dtype=bool)
+        bad = np.flatnonzero(~ok)
+        if bad.size:
+            tg[bad] = np.minimum(2.0 * tg[bad], PUSH_TARGET_GROWTH * base)
+            tg[bad + 1] = np.minimum(2.0 * tg[bad + 1], PUSH_TARGET_GROWTH * base)
+            tmid = np.maximum(tg[bad], tg[bad + 1])
+            mids, _ = push_points(problem, 0.5 * (P[bad] + P[bad + 1]), tmid, tangents=P[bad + 1] - P[bad])
+            P = np.insert(P, bad + 1, mids, axis=0)
+            tg = np.insert(tg, bad + 1, tmid)
+            inserted += int(bad.size)
+    ok = np.asarray(problem.motion_valid(P[:-1], P[1:]), dtype=bool)
+    if ok.all():
+        return RepairResult(P, max_rounds, pushed, inserted)
+    return RepairResult(None, max_rounds, pushed, inserted,
+                        f"{int((~ok).sum())} segments still invalid after {max_rounds} rounds of local repair")
+
+
+def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int = 30,
+               window: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """Lower the exact static cost of ``path`` by moving interior points, each move checked.
+
+    An elastic band: in alternate half-rounds the even, then the odd interior points (so that
+    no two moved points share a segment) each try a move of ``step_rad``, ``step_rad`` / 4 or
+    ``step_rad`` / 16 against the (forward) finite-difference gradient of the cost of their two
+    segments (exact closed form), and keep the longest one that lowers that cost while both
+    segments stay certified valid motions. The total cost therefore never rises. ``window``:
+    (k,) bool, the points allowed to move (default all interior ones). Returns (path, moves kept).
+    """
+    P = np.array(path, dtype=float, copy=True)
+    k, n = P.shape
+    if k < 3:
+        return P, 0
+    lo, hi = np.asarray(problem.q_min, float), np.asarray(problem.q_max, float)
+    free = np.zeros(k, dtype=bool)
+    free[1:-1] = True
+    if window is not None:
+        free &= np.asarray(window, dtype=bool)
+    steps = np.array([step_rad, step_rad / 4, step_rad / 16])
+    pw = pair_weights(problem.arm.gravity_coefficients(), problem.torque_weight)
+    lw = float(problem.length_weight)
+    kept = 0
+    for _ in range(rounds):
+        moved_round = 0
+        for parity in (0, 1):
+            idx = np.flatnonzero(free & (np.arange(k) % 2 == parity))
+            if idx.size == 0:
+                continue
+            trial = np.empty((idx.size, len(steps), n))
+            better = np.zeros((idx.size, len(steps)), dtype=np.bool_)
+            _relax_trials(P, idx, lo, hi, steps, pw, lw, FD_STEP_RAD, trial, better)
+            i, j = np.nonzero(better)
+            if i.size == 0:
+                continue
+            ok = np.zeros(better.shape, dtype=bool)
+            ti = trial[i, j]
+            v = np.asarray(problem.motion_valid(np.concatenate([P[idx[i] - 1], ti]),
+                                                np.concatenate([ti, P[idx[i] + 1]])), dtype=bool)
+            ok[i, j] = v[:i.size] & v[i.size:]
+            has = ok.any(axis=1)
+            first = np.argmax(ok, axis=1)  # the longest accepted step
+            sel = np.flatnonzero(has)
+            P[idx[sel]] = trial[sel, first[sel]]
+            moved_round += int(sel.size)
+        kept += moved_round
+        if moved_round == 0:
+            break
+    return P, kept
+
+
+@njit(cache=True, nogil=True)
+def _relax_trials(P, idx, lo, hi, steps, pw, lw, fd, trial, better):  # pragma: no cover - compiled
+    """For each point P[idx[r]]: its trial moves (steps along minus the finite-difference gradient of
+    the exact cost of its two segments, clipped to the bounds) into trial[r], and which lower that cost."""
+    n = P.shape[1]
+    qa = np.empty(2 * n)
+    qb = np.empty(2 * n)
+    g = np.empty(n)
+    for r in range(idx.shape[0]):
+        i = idx[r]
+        for a in range(n):
+            qa[a] = P[i - 1, a]
+            qa[n + a] = P[i, a]
+            qb[a] = P[i, a]
+            qb[n + a] = P[i + 1, a]
+        c0 = segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb)
+        gn = 0.0
+        for a in range(n):  # forward differences: 2n segment costs, not 4n
+            x = P[i, a]
+            qa[n + a] = x + fd
+            qb[a] = x + fd
+            cp = segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb)
+            qa[n + a] = x
+            qb[a] = x
+            g[a] = (cp - c0) / fd
+            gn += g[a] * g[a]
+        gn = np.sqrt(gn)
+        for s in range(steps.shape[0]):
+            for a in range(n):
+                x = P[i, a] - steps[s] * g[a] / gn if gn > 0 else P[i, a]
+                x = min(max(x, lo[a]), hi[a])
+                trial[r, s, a] = x
+                qa[n + a] = x
+                qb[a] = x
+            better[r, s] = gn > 0 and segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb) < c0
+            for a in range(n):
+                qa[n + a] = P[i, a]
+                qb[a] = P[i, a]
+
+
+def warmup() -> None:
+    """Compile (or load from numba's cache) the relaxation's trial kernel, for n = 2 and 3."""
+    for n in (2, 3):
+        P = np.zeros((3, n))
+        P[2] = 1.0
+        _relax_trials(P, np.array([1], dtype=np.int64), np.full(n, -2.0), np.full(n, 2.0), np.array([0.1, 0.01]),
+                      np.eye(n), 0.0, FD_STEP_RAD, np.empty((1, 2, n)), np.zeros((1, 2), dtype=np.bool_))
