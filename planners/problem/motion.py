@@ -139,7 +139,7 @@ def stock_margins(c, q, pos, tm, cm):  # pragma: no cover - compiled
     return ok
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def clearance_rows(c, Q, depth, out):  # pragma: no cover - compiled
     """Link clearances (m, n) of the configurations Q (m, n), m; ``depth``: boxes' penetration depth."""
     m, n = Q.shape
