@@ -127,7 +127,7 @@ def cmd_perf(args: argparse.Namespace) -> int:
         print(format_rows(rows))
         for name, why in skipped.items():
             print(f"(skipped {name}: {why})")
-        print(f"wrote {out}, {md}" + (f" and {plot}" if plot else ""))
+        print(f"wrote {out} (targets {md}" + (f", scaling plot {plot})" if plot else ")"))
     return 0
 
 
