@@ -7,10 +7,13 @@ to the continuous optimum:
 1. fast marching's value function at the start, u_h, at three spacings in a constant ratio r
    (default 4.5, 3, 2 deg: r = 1.5);
 2. the exact static cost J_N of fast marching's path polished by ``collocation`` in static
-   mode (warm-started from fast marching at the middle spacing, or another whose path is valid),
-   with N = 25, 50, 100 intervals
-   (r = 2). Each J_N is the cost of a verified path, so an upper bound of the optimum, and its
-   discretisation error is smooth in 1 / N (a polyline of N pieces near a smooth optimal curve).
+   mode, with N = 25, 50, 100 intervals (r = 2): for each N the better of two starts, fast
+   marching's path at the middle spacing (or another whose path is valid) and the previous N's
+   answer (a refinement sequence: a polyline of N pieces contains the one of N / 2, so the
+   sequence stays in one basin; started from fast marching alone, thesis-lift's N = 100 solve
+   once landed 0.2 % above its N = 50 one and broke the family's monotone convergence). Each J_N
+   is the cost of a verified path, so an upper bound of the optimum, and its discretisation
+   error is smooth in 1 / N (a polyline of N pieces near a smooth optimal curve).
 
 For each family: the observed order p = ln((x1 - x2) / (x2 - x3)) / ln r (monotone convergence
 required), Richardson's extrapolation x* = x3 - (x2 - x3) / (r^p - 1), and as the error bar
@@ -169,16 +172,29 @@ def estimate_optimum(problem: Problem, resolutions_deg: tuple[float, ...] = DEFA
         p_note = "no fast marching path to warm-start from"
     if polish and warm is not None:
         try:
+            prev = None  # the previous N's best path: the refinement sequence's start
             for N in polish_intervals:
-                col = get_planner("collocation", mode="static", N=int(N), warm_start="fast_marching",
-                                  warm_start_options={"resolution_deg": warm, "order": order},
-                                  warm_start_fraction=0.5)
-                plan = col.plan(problem, Budget(time_limit_s))
-                c = _exact_cost(problem, plan)
+                starts = [(f"warm from fast_marching@{warm:g}deg",
+                           {"warm_start": "fast_marching", "warm_start_fraction": 0.5,
+                            "warm_start_options": {"resolution_deg": warm, "order": order}})]
+                if prev is not None:
+                    starts.append((f"from the N={prev[0]} path", {"initial_path": prev[1]}))
+                got = (math.inf, "", None, None)
+                for label, kw in starts:
+                    plan = get_planner("collocation", mode="static", N=int(N), **kw).plan(problem, Budget(time_limit_s))
+                    c = _exact_cost(problem, plan)
+                    if c < got[0]:
+                        got = (c, label, plan.waypoints, plan)
+                    elif not math.isfinite(got[0]) and got[3] is None:
+                        got = (got[0], got[1], got[2], plan)
+                c = got[0]
                 p_costs.append(c)
                 if c < best[0]:
-                    best = (c, f"collocation static N={N}, warm from fast_marching@{warm:g}deg", plan.waypoints)
-                if not math.isfinite(c):
+                    best = (c, f"collocation static N={N}, {got[1]}", got[2])
+                if math.isfinite(c):
+                    prev = (N, np.asarray(got[2], dtype=float))
+                else:
+                    plan = got[3]
                     notes.append(f"collocation N={N}: {plan.status.value} {plan.message[:100]}")
             p_est, p_bar, p_p, p_note = richardson(p_costs, polish_intervals[1] / polish_intervals[0])
         except PlannerError as exc:  # collocation not installed

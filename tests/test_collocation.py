@@ -444,3 +444,18 @@ def test_default_multistart_at_default_n():
     assert len(costs) >= 4 and ms.cost <= min(costs) + 1e-9
     assert set(ms.stats["multistart_status"].values()) == {"exact"}
     print(f"\nthesis-lift multistart: {ms.stats['multistart_costs']}, spread {ms.stats['multistart_spread']:.3%}")
+
+
+def test_initial_path_starts_the_solve_and_bad_paths_are_refused():
+    """``initial_path``: the given waypoints are the start (no planner runs); a malformed path is a clear error."""
+    pb = load_scenario("two-link")
+    start = get_planner("dijkstra", resolution_deg=10).plan(pb)
+    wp = np.asarray(start.waypoints)
+    plan = get_planner("collocation", mode="static", N=20, initial_path=wp.tolist()).plan(pb)
+    assert plan.status.value == "exact" and pb.path_valid(plan.waypoints)
+    assert plan.stats["initial_guess"] == "warm_start"
+    assert plan.stats["warm_start_static_cost"] == pytest.approx(pb.path_static_cost(wp), rel=1e-12)
+    assert "warm_start_time_s" not in plan.stats  # no warm-start planner ran
+    for bad in ([[0.0, 0.0]], [[0.0, np.nan], [1.0, 1.0]], [0.0, 1.0]):
+        with pytest.raises(ValueError, match="initial_path"):
+            get_planner("collocation", mode="static", initial_path=bad)

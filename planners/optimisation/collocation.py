@@ -176,6 +176,12 @@ class CollocationPlanner(Planner):
                       notes: list[str]) -> tuple[np.ndarray, str]:
         """The straight line, or the warm-start planner's path."""
         path = np.stack([problem.start, problem.goal])
+        if opt.initial_path is not None:
+            ip = np.asarray(opt.initial_path, dtype=float)
+            if ip.shape[1] != problem.n:
+                raise ValueError(f"initial_path has {ip.shape[1]} joints, the problem {problem.n}")
+            stats["warm_start_static_cost"] = problem.path_static_cost(ip)
+            return ip, "warm_start"
         if opt.warm_start is None:
             return path, "straight_line"
         wb = Budget(time_limit_s=budget.time_limit_s * opt.warm_start_fraction, seed=budget.seed,

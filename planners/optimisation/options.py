@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from planners.base import PlannerOptions, get_planner
 
 MODES = ("dynamic", "static")
@@ -27,6 +29,9 @@ class CollocationOptions(PlannerOptions):
             to N+1 points by arc length (and timed by the minimum-jerk law in arc length for the dynamic
             mode), is the initial guess. None: the straight joint-space line.
         warm_start_options: options of the warm-start planner, e.g. ``{"resolution_deg": 10}``.
+        initial_path: waypoints (k, n), rad, of a path to start from (resampled like a warm start's
+            path), e.g. a coarser solve's answer in a refinement sequence; used instead of
+            ``warm_start`` (no planner runs); None: not given.
         warm_start_fraction: share of the budget's time the warm-start planner may use, (0, 1).
         multistart: False (one start), True (the starts of ``MULTISTART_DEFAULT``, and ``"warm_start"``
             when the ``warm_start`` option is set) or a list of start
@@ -88,6 +93,7 @@ class CollocationOptions(PlannerOptions):
     warm_start: str | None = None
     warm_start_options: dict[str, Any] = field(default_factory=dict)
     warm_start_fraction: float = 0.3
+    initial_path: Any = None
     multistart: bool | list[str] = False
     multistart_options: dict[str, dict[str, Any]] = field(default_factory=dict)
     multistart_fold_rad: float = 1.0
@@ -115,6 +121,11 @@ class CollocationOptions(PlannerOptions):
             raise ValueError(f"scheme must be one of {', '.join(SCHEMES)}, got {self.scheme!r}")
         if not isinstance(self.N, int) or isinstance(self.N, bool) or self.N < 2:
             raise ValueError(f"N must be an integer >= 2, got {self.N!r}")
+        if self.initial_path is not None:
+            ip = np.asarray(self.initial_path, dtype=float)
+            if ip.ndim != 2 or len(ip) < 2 or not np.all(np.isfinite(ip)):
+                raise ValueError(f"initial_path must be (k >= 2, n) finite waypoints, got shape {ip.shape}")
+            object.__setattr__(self, "initial_path", tuple(map(tuple, ip.tolist())))
         if self.warm_start is not None and not isinstance(self.warm_start, str):
             raise ValueError(f"warm_start must be a planner name or None, got {self.warm_start!r}")
         if not isinstance(self.warm_start_options, dict):
