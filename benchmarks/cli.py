@@ -95,8 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("perf", help="speed against reference implementations, as ratios")
     s.add_argument("what", nargs="?", default="all",
-                   choices=["grid", "dynamics", "collocation", "rrt", "toppra", "ruler", "families", "suite",
-                            "all"])
+                   choices=["grid", "optimality", "dynamics", "collocation", "rrt", "toppra", "ruler", "families",
+                            "suite", "all"])
     s.add_argument("--json", action="store_true", help="print the figures as JSON")
     s.add_argument("--quick", action="store_true", help="small sizes only (for tests)")
     s.add_argument("--out", metavar="FILE",

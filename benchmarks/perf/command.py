@@ -3,7 +3,7 @@
 One function per section, each ``(quick: bool) -> list[dict]`` returning rows that
 carry at least ``section`` and ``case``; :data:`SECTIONS` maps a section name to
 "module:function", imported on demand so a section whose module or dependency is
-missing is reported, not fatal. ``what == "all"`` runs every section in order (grid,
+missing is reported, not fatal. ``what == "all"`` runs every section in order (grid, optimality,
 dynamics, collocation, rrt, toppra, ruler, families, suite). After the sections, :func:`perf_targets` adds
 one row per target of the issue (section ``targets``: measured ratio, target, met or not)
 for the sections that ran. Rows go to the CSV file ``args.out`` (columns: the union of the
@@ -41,6 +41,7 @@ COMMITTED_PERF = Path("results/perf.csv")  # the committed figures (full sizes o
 # section name -> "module:function" (function(quick: bool) -> list[dict])
 SECTIONS: dict[str, str] = {
     "grid": "benchmarks.perf.grid:perf_grid",
+    "optimality": "benchmarks.perf.optimality:perf_optimality",
     "dynamics": "benchmarks.perf.dynamics:perf_dynamics",
     "collocation": "benchmarks.perf.collocation:perf_collocation",
     "rrt": "benchmarks.perf.rrt:perf_rrt",

@@ -351,9 +351,8 @@ def perf_grid(quick: bool = False) -> list[dict]:
                              rows, 1 if quick else GRID_REPEATS)
     if not quick:
         rows.append(plan_in_child(1.0))
-    from benchmarks.perf.optimality import perf_optimality
-
-    return rows + scaling_fits(rows) + lattice_check_rows(quick) + perf_optimality(quick)
+    # the figures against the continuous optimum are their own section (``liftbench perf optimality``)
+    return rows + scaling_fits(rows) + lattice_check_rows(quick)
 
 
 def lattice_check_rows(quick: bool = False) -> list[dict]:
