@@ -351,7 +351,7 @@ def cmd_optimum(args: Any) -> int:
         print(f"  fast marching {r:g} deg: value at start {u:.6g}, its path {c:.6g}")
     p = "not monotone" if not math.isfinite(est.observed_order) else f"{est.observed_order:.3g}"
     for n_, c in zip(est.polish_intervals, est.polish_costs, strict=True):
-        print(f"  collocation static N={n_} (warm from fast marching): path {c:.6g}")
+        print(f"  collocation static N={n_} (the better start of fast marching and the previous N): path {c:.6g}")
     print(f"  fast marching extrapolation {est.fmm_estimate:.6g} +- {est.fmm_error_bar:.4g}")
     print(f"  headline ({est.method}): observed order {p}; estimate {est.estimate:.6g} +- {est.error_bar:.4g} "
           f"({100 * est.error_bar_rel:.2f} %)")

@@ -201,6 +201,7 @@ def test_a_colliding_path_is_an_invalid_path_not_a_success(tmp_path):
 name = "bad"
 scenarios = ["shelf"]
 time_limit_s = 10
+optima = false
 plugins = ["{PLUGIN}"]
 [[planners]]
 planner = "test_colliding"
