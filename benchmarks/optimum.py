@@ -179,22 +179,19 @@ def estimate_optimum(problem: Problem, resolutions_deg: tuple[float, ...] = DEFA
                             "warm_start_options": {"resolution_deg": warm, "order": order}})]
                 if prev is not None:
                     starts.append((f"from the N={prev[0]} path", {"initial_path": prev[1]}))
-                got = (math.inf, "", None, None)
+                got: tuple[float, str, Any] = (math.inf, "", None)
                 for label, kw in starts:
                     plan = get_planner("collocation", mode="static", N=int(N), **kw).plan(problem, Budget(time_limit_s))
                     c = _exact_cost(problem, plan)
                     if c < got[0]:
-                        got = (c, label, plan.waypoints, plan)
-                    elif not math.isfinite(got[0]) and got[3] is None:
-                        got = (got[0], got[1], got[2], plan)
+                        got = (c, label, plan.waypoints)
                 c = got[0]
                 p_costs.append(c)
                 if c < best[0]:
                     best = (c, f"collocation static N={N}, {got[1]}", got[2])
                 if math.isfinite(c):
                     prev = (N, np.asarray(got[2], dtype=float))
-                else:
-                    plan = got[3]
+                else:  # (the last start's plan says why)
                     notes.append(f"collocation N={N}: {plan.status.value} {plan.message[:100]}")
             p_est, p_bar, p_p, p_note = richardson(p_costs, polish_intervals[1] / polish_intervals[0])
         except PlannerError as exc:  # collocation not installed

@@ -89,6 +89,7 @@ from dynamics.paths import JointPath, as_joint_path
 from dynamics.timing import (
     LIMIT_NAMES,
     DenseCheck,
+    StatusFlags,
     TimingResult,
     TimingStatus,
     _limit,
@@ -112,7 +113,7 @@ _W_MIN = 1e-6
 
 
 @dataclass
-class RulerResult:
+class RulerResult(StatusFlags):
     """The dynamic ruler's answer for one path.
 
     Attributes:
@@ -167,13 +168,6 @@ class RulerResult:
     check: DenseCheck | None = field(default=None, repr=False)
     toppra: TimingResult | None = field(default=None, repr=False)
 
-    @property
-    def ok(self) -> bool:
-        return self.status is TimingStatus.OK
-
-    @property
-    def found(self) -> bool:
-        return self.status in (TimingStatus.OK, TimingStatus.UNVERIFIED)
 
 
 def path_coefficients(arm: PlanarArm, jp: JointPath, grid: np.ndarray) -> dict[str, np.ndarray]:

@@ -172,8 +172,24 @@ class TimingStatus(StrEnum):
         return self.value
 
 
+class StatusFlags:
+    """``ok`` and ``found`` of a timing result with a ``status`` (:class:`TimingStatus`)."""
+
+    status: TimingStatus
+
+    @property
+    def ok(self) -> bool:
+        """Verified: found, and every limit holds on the dense check within the tolerance."""
+        return self.status is TimingStatus.OK
+
+    @property
+    def found(self) -> bool:
+        """A timing exists (ok or unverified): ``duration_s`` and ``trajectory`` are set."""
+        return self.status in (TimingStatus.OK, TimingStatus.UNVERIFIED)
+
+
 @dataclass
-class TimingResult:
+class TimingResult(StatusFlags):
     """A TOPP-RA time parameterisation and how well it keeps the limits.
 
     Attributes:
@@ -211,15 +227,6 @@ class TimingResult:
     sd: np.ndarray | None = field(default=None, repr=False)
     check: DenseCheck | None = field(default=None, repr=False)
 
-    @property
-    def ok(self) -> bool:
-        """Verified: found, and every limit holds on the dense check within the tolerance."""
-        return self.status is TimingStatus.OK
-
-    @property
-    def found(self) -> bool:
-        """A timing exists (ok or unverified): ``duration_s`` and ``trajectory`` are set."""
-        return self.status in (TimingStatus.OK, TimingStatus.UNVERIFIED)
 
     @property
     def max_overshoot(self) -> float:
