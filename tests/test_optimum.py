@@ -13,7 +13,7 @@ from scipy.sparse.csgraph import dijkstra as sp_dijkstra
 
 from dynamics.arm import PlanarArm
 from planners.base import PlanStatus, get_planner
-from planners.grid.exact_edges import edge_costs_of
+from planners.grid.exact_edges import edge_costs_of, node_edge_costs_of
 from planners.grid.fast_marching import value_function
 from planners.grid.grid_planners import projection_blocks, relaxation_heuristic
 from planners.grid.lattice import build_lattice, direction_steps
@@ -199,6 +199,9 @@ def test_extended_edges_cost_the_closed_form_and_a_dense_trapezoid(n):
     qb = qa + lat.steps[ds] * lat.resolution_rad
     kernel = edge_costs_of(lat.graph().exact, vs.astype(np.int64), ds.astype(np.int64))
     assert np.allclose(kernel, p.segment_static_cost_exact(qa, qb), rtol=1e-10, atol=1e-9)
+    # the search's all-directions-at-once costs: the per-edge formula bit for bit
+    batched = np.array([node_edge_costs_of(lat.graph().exact, int(v))[d] for v, d in zip(vs, ds, strict=True)])
+    assert np.array_equal(batched, kernel)
     hs = 0.01 * D2R
     dense = p.replace(cost_step_rad=hs).segment_static_cost(qa, qb)
     # trapezoid error <= hs^2 / 12 max|c''| L; along a unit-speed line |phi_j'| <= sqrt(j + 1), so with

@@ -51,7 +51,9 @@ def lattice_search(
     The planner runs unchanged through ``get_planner(...).plan``; the lattice it builds and the
     searches it runs are recorded by wrapping the ``build_lattice`` and ``search`` names of
     :mod:`planners.grid.grid_planners` for the duration of the call. The final search is the last one
-    with a goal (heuristic tables search exhaustively, without one).
+    with a goal (heuristic tables search exhaustively, without one). ``dijkstra`` runs the thesis's
+    forward search (``search_direction="forward"``) unless the options say otherwise: its arrays are
+    the cost-to-come field this figure draws.
     """
     from planners.base import Budget, get_planner
     from planners.grid import grid_planners as gp
@@ -72,6 +74,8 @@ def lattice_search(
         searches.append((graph, 1 if has_goal else -1, res))
         return res
 
+    if planner == "dijkstra":
+        options.setdefault("search_direction", "forward")
     gp.build_lattice, gp.search = build, run
     try:
         plan = get_planner(planner, resolution_deg=resolution_deg, **options).plan(

@@ -9,7 +9,11 @@ only on the edge's direction (b = the step's change of phi, identical for every 
 cos a, sin a only on the node. So the kernel computes the node's n^2 angle pairs' cosines and
 sines once per expansion and every edge out of it is a dot product of length 2 n^2, with no
 per-edge memory (98 directions on millions of nodes would not fit). The diagonal minus terms
-(a = 0, b = 0, M = 1) are a constant per direction. Tested against
+(a = 0, b = 0, M = 1) are a constant per direction. :func:`node_edge_costs` computes the dot
+products of all D directions at once with the direction innermost (the coefficients stored
+(K, D)), so the compiler runs D lanes side by side instead of one chain of 2K dependent adds per
+edge; every lane does the same operations in the same order as :func:`edge_cost`, so the two
+agree bit for bit (tested). Tested against
 :meth:`Problem.segment_static_cost_exact` (the one implementation) edge by edge.
 """
 
@@ -28,7 +32,9 @@ def exact_edge_model(problem, shape: tuple[int, ...], q_lo: np.ndarray, resoluti
     """The tuple the search kernel reads to cost edges exactly (see :func:`node_features`, :func:`edge_cost`).
 
     (shape (n,) int64, q_lo (n,), h, pj (K,) int64, pm (K,), sgn (K,) float64 +1/-1,
-    alpha (D, K), beta (D, K), const (D,), length (D,), length_weight, feature buffer (2K,)).
+    alpha (D, K), beta (D, K), const (D,), length (D,), length_weight, feature buffer (2K,),
+    alpha.T (K, D), beta.T (K, D), cost buffer (D,)). The two buffers are scratch space: a thread
+    searching concurrently needs its own (:func:`thread_copy`).
     """
     n = len(shape)
     P = pair_weights(problem.arm.gravity_coefficients(), problem.torque_weight)
@@ -59,7 +65,13 @@ def exact_edge_model(problem, shape: tuple[int, ...], q_lo: np.ndarray, resoluti
     length = np.linalg.norm(dq, axis=1)
     return (np.asarray(shape, np.int64), np.asarray(q_lo, float).copy(), float(resolution_rad), pj_a, pm_a, sg_a,
             np.ascontiguousarray(alpha), np.ascontiguousarray(beta), np.full(len(steps), const), length,
-            float(problem.length_weight), np.zeros(2 * len(pj_a)))
+            float(problem.length_weight), np.zeros(2 * len(pj_a)), np.ascontiguousarray(alpha.T),
+            np.ascontiguousarray(beta.T), np.zeros(len(steps)))
+
+
+def thread_copy(ex: tuple | None) -> tuple | None:
+    """The model with scratch buffers of its own (for a search running on another thread)."""
+    return None if ex is None else (*ex[:11], np.zeros_like(ex[11]), *ex[12:14], np.zeros_like(ex[14]))
 
 
 @njit(cache=True, inline="always")
@@ -95,6 +107,27 @@ def edge_cost(ex, d):  # pragma: no cover - compiled
     return c if c > 0.0 else 0.0
 
 
+@njit(cache=True, inline="always")
+def node_edge_costs(v, ex):  # pragma: no cover - compiled
+    """The costs of the edges of every direction out of node v (into the model's cost buffer,
+    ``ex[14]``, which it returns); each equals :func:`edge_cost` bit for bit."""
+    node_features(v, ex)
+    const, length, lw, buf, at, bt, out = ex[8], ex[9], ex[10], ex[11], ex[12], ex[13], ex[14]
+    K = at.shape[0]
+    D = out.shape[0]
+    for d in range(D):
+        out[d] = const[d]
+    for k in range(K):
+        ck = buf[k]
+        sk = buf[K + k]
+        for d in range(D):
+            out[d] += at[k, d] * ck + bt[k, d] * sk
+    for d in range(D):
+        c = length[d] * (lw + 0.5 * out[d])
+        out[d] = c if c > 0.0 else 0.0
+    return out
+
+
 @njit(cache=True)
 def edge_costs_of(ex, vs, ds):  # pragma: no cover - compiled
     """Costs of the edges (vs[i], ds[i]) by the kernel's own formula (for tests and tables)."""
@@ -103,3 +136,9 @@ def edge_costs_of(ex, vs, ds):  # pragma: no cover - compiled
         node_features(vs[i], ex)
         out[i] = edge_cost(ex, ds[i])
     return out
+
+
+@njit(cache=True)
+def node_edge_costs_of(ex, v):  # pragma: no cover - compiled
+    """A copy of :func:`node_edge_costs` of node v (for tests)."""
+    return node_edge_costs(v, ex).copy()

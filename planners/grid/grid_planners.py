@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from planners.base import Budget, Plan, Planner, PlannerOptions, PlanStatus, register_planner
+from planners.grid.bidirectional import SEARCH_DIRECTIONS, search_bidirectional, use_bidirectional
 from planners.grid.lattice import (
     CONNECTIVITIES,
     NODE_CHUNK,
@@ -72,6 +73,26 @@ class GridOptions(PlannerOptions):
             raise ValueError(f"resolution_deg must be a positive number of degrees, got {r!r}")
         if self.connectivity not in CONNECTIVITIES:
             raise ValueError(f"connectivity must be one of {', '.join(CONNECTIVITIES)}, got {self.connectivity!r}")
+
+
+@dataclass(frozen=True)
+class DijkstraOptions(GridOptions):
+    """Options of ``dijkstra``.
+
+    Attributes:
+        search_direction: "auto" (from both ends on two cores, on lattices of
+            :data:`planners.grid.bidirectional.MIN_NODES` to ``COMPACT_NODES`` nodes; forward otherwise),
+            "forward" (the thesis's search from the start) or "bidirectional" (forward and backward at
+            once, meeting in the middle: the same optimum, see :mod:`planners.grid.bidirectional`).
+    """
+
+    search_direction: str = "auto"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.search_direction not in SEARCH_DIRECTIONS:
+            raise ValueError(f"search_direction must be one of {', '.join(SEARCH_DIRECTIONS)}, "
+                             f"got {self.search_direction!r}")
 
 
 @dataclass(frozen=True)
@@ -318,14 +339,21 @@ class DijkstraPlanner(_LatticePlanner):
     """
 
     name = "dijkstra"
-    Options = GridOptions
+    Options = DijkstraOptions
 
     def _solve(self, problem: Problem, budget: Budget, deadline: float) -> Plan:
         o = self.options
         lat = self._build(problem, o.resolution_deg, deadline)
         ends = _connect(problem, lat, deadline)
-        res = _run_search(lat, ends, budget, deadline)
-        stats = {**_search_stats(res), **_lattice_stats(lat),
+        graph = lat.graph()
+        if use_bidirectional(graph, o.search_direction):
+            res = search_bidirectional(graph, ends.starts, ends.goals, start_cost=ends.start_costs,
+                                       goal_cost=ends.goal_costs, deadline=deadline,
+                                       max_expansions=budget.max_iterations)
+        else:
+            res = _run_search(lat, ends, budget, deadline)
+        stats = {**_search_stats(res), **_lattice_stats(lat), "search_direction":
+                 "bidirectional" if "expanded_backward" in res.extra else "forward",
                  "build_time_s": lat.stats["build_time_s"], "search_time_s": res.search_time_s}
         return _plan_from_search(problem, lat, ends, res, stats)
 
@@ -823,16 +851,20 @@ def warmup() -> float:
     """
     from dynamics.arm import PlanarArm
     from planners.base import get_planner
+    from planners.grid.bidirectional import warmup as bidirectional_warmup
     from planners.grid.lattice import warmup as lattice_warmup
     from planners.problem.obstacles import Box, Circle, Floor
 
     t0 = time.perf_counter()
     lattice_warmup()
+    bidirectional_warmup()
     arm = PlanarArm(lengths=[0.5, 0.4], masses=[2.0, 1.0], payload=1.0, gravity=9.81)
     base = {"arm": arm, "q_min": np.radians([-90.0, -150.0]), "q_max": np.radians([90.0, 150.0]),
             "tau_max": np.array([100.0, 50.0]), "start": np.radians([-90.0, 0.0]), "goal": np.radians([60.0, -30.0])}
     worlds = ((), (Circle((0.6, -0.3), 0.05), Box((0.5, 0.5), (0.9, 0.55)), Floor(-1.2)))
-    variants = (("dijkstra", {}), ("dijkstra", {"connectivity": "extended"}), ("astar", {}),
+    variants = (("dijkstra", {}), ("dijkstra", {"connectivity": "extended"}),
+                ("dijkstra", {"search_direction": "bidirectional"}),
+                ("dijkstra", {"connectivity": "extended", "search_direction": "bidirectional"}), ("astar", {}),
                 ("astar", {"connectivity": "extended"}), ("modified_dijkstra", {"certify": True}),
                 ("modified_dijkstra", {"connectivity": "extended", "certify": True}))
     for obstacles in worlds:

@@ -49,9 +49,8 @@ corridor without touching the rest of the lattice.
 
 from __future__ import annotations
 
-import os
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import wait
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -61,6 +60,7 @@ from numba import njit
 from planners.grid import search_kernel
 from planners.grid.exact_edges import exact_edge_model
 from planners.grid.search_kernel import StrideGraph
+from planners.grid.threads import cores, shared_pool
 from planners.problem import Problem
 from planners.problem.motion import valid_row
 from planners.problem.obstacles import Box, Circle, Floor
@@ -88,22 +88,32 @@ def build_threads() -> int:
     """Threads for a build's node evaluation: :data:`BUILD_THREADS`, or the cores this process may use."""
     if BUILD_THREADS is not None:
         return max(1, int(BUILD_THREADS))
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return cores()
 
 
 def _map_chunks(fn: Any, starts: range, threads: int) -> list:
-    """[fn(a) for a in starts], on ``threads`` threads when more than one (results in order; the first
-    exception cancels the rest and is raised)."""
+    """[fn(a) for a in starts], on ``threads`` threads when more than one (results in order): thread i
+    takes every threads-th chunk from the i-th, on the process's shared pool (the caller's thread
+    is one of them). An exception is raised once every thread has stopped."""
     if threads <= 1:
         return [fn(a) for a in starts]
-    with ThreadPoolExecutor(threads) as pool:
-        futures = [pool.submit(fn, a) for a in starts]
-        try:
-            return [f.result() for f in futures]
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+    items = list(starts)
+
+    def part(i: int) -> list:
+        return [fn(a) for a in items[i::threads]]
+
+    futures = [shared_pool().submit(part, i) for i in range(1, threads)]
+    try:
+        parts = [part(0)] + [f.result() for f in futures]
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        wait(futures)
+        raise
+    out: list = [None] * len(items)
+    for i, p in enumerate(parts):
+        out[i::threads] = p
+    return out
 
 
 class _NodeRange:

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from planners.grid.exact_edges import edge_cost, node_features
+from planners.grid.exact_edges import node_edge_costs
 
 # node states (SearchResult.state); in the kernel, pos[v] >= 0 is OPEN, _POS_NEW and _POS_CLOSED the others
 _POS_NEW, _POS_CLOSED = -1, -2
@@ -63,6 +63,15 @@ DEFAULT_CHUNK = 8192
 ARITY = 4  # children per heap node: half the depth of a binary heap (measured faster, see the module docstring)
 HEAP_START = 1 << 14  # initial heap capacity (entries); doubled when full
 COMPACT_NODES = 1 << 22  # from this many nodes on, the rates are read from the graph instead of copied
+TOUCH_SHIFT = 6  # nodes per block of the ``touched`` map of _run: 64
+
+
+def use_compact(graph: StrideGraph) -> bool:
+    """Whether the search reads the rates from the graph instead of a copy beside g: on lattices of
+    ``COMPACT_NODES`` and more (memory), and with exact edge costs, whose relaxations never read a
+    neighbour's rate (8 bytes per node instead of 16 on the cache lines every relaxation touches:
+    measured 1.3x faster on the extended stencil)."""
+    return graph.n_nodes >= COMPACT_NODES or graph.exact is not None
 
 
 @dataclass
@@ -261,10 +270,10 @@ def _push_sources(starts, costs, h, weight, nd, parent, pnone, hk, hv, pos, cnt,
             _sift_up(hk, hv, pos, rank, hs, k, v)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
          parent, pnone, hk, hv, pos, cnt, goal, max_exp, trace, reopen, goal_mask=None, goal_nodes=None,
-         goal_costs=None, best=None, exact=None):
+         goal_costs=None, best=None, exact=None, settled=None, touched=None):
     """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done, 3 heap full.
 
     The heap (hk, hv) may be shorter than N: before each expansion the kernel returns 3 unless
@@ -289,6 +298,10 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
     ``exact``: None, or an exact edge model (cost of v -> u in closed form, see StrideGraph).
     ``trace`` is None or the tuple
     (sel, nchild, child, child_g, snap_state, snap_g, snap_parent, snap_close, closeseq).
+    ``settled``: None, or a (max_exp,) int64 array that receives the nodes selected by this call, in
+    order (:mod:`planners.grid.bidirectional` scans them for meetings); ``done`` of them are written,
+    which is ``cnt[_EXP]`` after the call minus before. ``touched``: None, or a uint8 array in which
+    a node u put on OPEN sets ``touched[u >> TOUCH_SHIFT]`` (the blocks of nodes this search reached).
     """
     nbytes = bits.shape[1]
     hcol = nd.shape[1] - 1  # h is the last column when there is one
@@ -315,6 +328,8 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
         if hs > 0:
             _sift_down(hk, hv, pos, rank, 0, hs, hk[hs], hv[hs])
         pos[v] = _POS_CLOSED
+        if settled is not None:
+            settled[done] = v
         expanded += 1
         done += 1
         t = -1
@@ -346,8 +361,9 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
             rv = nd[v, 1]
         else:
             rv = rate[v]
+        ecost = dir_len  # (unused without an exact model; typed like the cost buffer)
         if exact is not None:
-            node_features(v, exact)
+            ecost = node_edge_costs(v, exact)
         for byte in range(nbytes):
             b8 = bits[v, byte]
             d = byte * 8
@@ -375,7 +391,7 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
                                 ru = rate[u]
                             ng = gv + 0.5 * (rv + ru) * dir_len[d]
                         else:
-                            ng = gv + edge_cost(exact, d)
+                            ng = gv + ecost[d]
                         if trace is not None:
                             if t >= 0:
                                 kk = trace[1][t]
@@ -399,6 +415,8 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
                                 else:
                                     if pu == _POS_CLOSED:
                                         reopened += 1
+                                    if touched is not None:
+                                        touched[u >> TOUCH_SHIFT] = 1
                                     hs += 1
                                     _sift_up(hk, hv, pos, rank, hs - 1, ku, u)
                 b8 >>= 1
@@ -531,7 +549,7 @@ def search(
         raise ValueError(f"goal {goal} outside the graph of {N} nodes")
     if starts.size == 0 or np.any(starts < 0) or np.any(starts >= N):
         raise ValueError(f"start {start} outside the graph of {N} nodes")
-    compact = N >= COMPACT_NODES
+    compact = use_compact(graph)
     nd = np.empty((N, (1 if compact else 2) + (heuristic is not None)))
     nd[:, 0] = np.inf
     rate = graph.rate if compact else None
