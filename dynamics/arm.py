@@ -183,6 +183,8 @@ class PlanarArm:
         :meth:`gravity_coefficients`), which equals the RNEA at rest (tested).
         """
         q = np.ascontiguousarray(q, dtype=float)
+        if q.ndim == 2 and q.shape[1] == self.n:  # a batch as it is (no reshapes: 1 us of 10 for 1000 rows)
+            return static_torques_kernel(q, self._k, np.empty_like(q))
         self._check_shape(q)
         flat = q.reshape(-1, self.n)
         out = static_torques_kernel(flat, self._k, np.empty_like(flat))

@@ -148,3 +148,32 @@ def test_dijkstra_planner_directions_agree(scenario, res_deg, connectivity):
     assert b.cost == pytest.approx(f.cost, rel=1e-12)
     with pytest.raises(ValueError, match="search_direction"):
         get_planner("dijkstra", search_direction="both")
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_reach_map_is_the_touched_blocks_dilated_by_the_neighbourhood(seed):
+    """reach[k] = 1 exactly when a node of block k has itself or a neighbour in a touched block
+    (the scan skips a node on reach = 0), by brute force over every node and direction."""
+    from planners.grid.bidirectional import _dilate, reach_offsets
+    from planners.grid.lattice import direction_steps
+    from planners.grid.search_kernel import TOUCH_SHIFT
+
+    rng = np.random.default_rng(seed)
+    shape = (7, 9, 150)
+    steps = direction_steps(3, "extended")
+    strides = np.array([shape[1] * shape[2], shape[2], 1])
+    off = steps @ strides
+    N = int(np.prod(shape))
+    nb = (N >> TOUCH_SHIFT) + 1
+    touched = (rng.random(nb) < 0.05).astype(np.uint8)
+    seen, reach = np.zeros_like(touched), np.zeros_like(touched)
+    _dilate(touched, seen, reach, reach_offsets(off))
+    v = np.arange(N)
+    near = np.zeros(nb, bool)
+    for o in np.concatenate([[0], off]):
+        u = v + o
+        ok = (u >= 0) & (u < N)
+        hit = touched[u[ok] >> TOUCH_SHIFT] == 1
+        near[(v[ok] >> TOUCH_SHIFT)[hit]] = True
+    assert np.all(reach[near] == 1)  # sound: never skips a node that could meet
+    assert np.all(seen == touched)

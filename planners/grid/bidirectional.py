@@ -76,15 +76,43 @@ def use_bidirectional(graph: StrideGraph, direction: str = "auto") -> bool:
     return MIN_NODES <= graph.n_nodes < sk.COMPACT_NODES
 
 
+def reach_offsets(dir_offset: np.ndarray) -> np.ndarray:
+    """The block offsets j such that a node of block k has itself or a neighbour in block k + j
+    (blocks of ``2**TOUCH_SHIFT`` consecutive nodes): every floor((o + i) / 2**TOUCH_SHIFT) over the
+    offsets o (and 0) and 0 <= i < 2**TOUCH_SHIFT, which are the two ends' blocks."""
+    o = np.concatenate([[0], np.asarray(dir_offset, dtype=np.int64)])
+    size = 1 << TOUCH_SHIFT
+    return np.unique(np.concatenate([o >> TOUCH_SHIFT, (o + size - 1) >> TOUCH_SHIFT]))
+
+
 @njit(cache=True, nogil=True)
-def _meet(settled, n, nd, rate, bits, dir_off, dir_len, exact, g_other, touched_other, best):  # pragma: no cover
+def _dilate(touched, seen, reach, offsets):  # pragma: no cover - compiled
+    """For every block newly set in ``touched`` (not yet in ``seen``): mark in ``reach`` the blocks
+    whose nodes have a node of it as themselves or a neighbour (block b - j for each offset j)."""
+    nb = touched.shape[0]
+    for b in range(nb):
+        if touched[b] != 0 and seen[b] == 0:
+            seen[b] = 1
+            for i in range(offsets.shape[0]):
+                k = b - offsets[i]
+                if 0 <= k < nb:
+                    reach[k] = 1
+
+
+@njit(cache=True, nogil=True)
+def _meet(settled, n, nd, rate, bits, dir_off, dir_len, exact, g_other, touched_other, reach_other,
+          best):  # pragma: no cover - compiled
     """Scan the first n settled nodes for meetings with the other half's g; best = [mu, x, y, d]
     (x this half's node, y the other's, d the direction x -> y, -1 for a node meeting) is lowered
     in place. ``touched_other`` (the other half's block map, see ``_run``) skips the reads of g
-    in blocks the other half never reached (most of them: a 32 kB map instead of a 17 MB array)."""
+    in blocks the other half never reached (most of them: a 32 kB map instead of a 17 MB array), and
+    ``reach_other`` (the same map dilated by the neighbourhood, :func:`_dilate`) skips a node none
+    of whose neighbours lies in such a block on one byte (most nodes until the halves meet)."""
     nbytes = bits.shape[1]
     for i in range(n):
         v = settled[i]
+        if reach_other[v >> TOUCH_SHIFT] == 0:
+            continue
         gv = nd[v, 0]
         if not (gv < best[0]):
             continue  # edge costs are >= 0: no meeting through v beats mu
@@ -172,6 +200,10 @@ class _Half:
         self.exact = exact
         self.touched = np.zeros((N >> TOUCH_SHIFT) + 1, dtype=np.uint8)
         self.touched[sources >> TOUCH_SHIFT] = 1
+        self.seen = np.zeros_like(self.touched)
+        self.reach = np.zeros_like(self.touched)
+        self.offsets = reach_offsets(graph.dir_offset)
+        _dilate(self.touched, self.seen, self.reach, self.offsets)
         sk._push_sources(sources, costs, None, 1.0, self.nd, self.parent, self.pnone, self.hk, self.hv, self.pos,
                          self.cnt, None)
 
@@ -196,19 +228,21 @@ class _Half:
             self.n_settled += int(self.cnt[sk._EXP]) - before
             if code == sk._HEAP_FULL:
                 self.hk, self.hv = sk._grown(self.hk, self.hv, int(self.cnt[sk._HS]))
+        _dilate(self.touched, self.seen, self.reach, self.offsets)  # before the barrier: the other half reads it
 
     def scan(self, other: _Half) -> None:
         """Lower ``best`` by the meetings of the nodes settled in the last round with the other half."""
         gr = self.graph
         _meet(self.settled, self.n_settled, self.nd, self.rate, gr.edge_bits, gr.dir_offset, gr.dir_length,
-              self.exact, other.g, other.touched, self.best)
+              self.exact, other.g, other.touched, other.reach, self.best)
 
     def chain(self, node: int) -> np.ndarray:
         """Nodes from this half's root (a source) to ``node``."""
         return sk._extract_path(self.parent, self.pnone, self.graph.dir_offset, node)
 
     def nbytes(self) -> int:
-        return sum(a.nbytes for a in (self.nd, self.parent, self.pos, self.hk, self.hv, self.settled, self.touched))
+        return sum(a.nbytes for a in (self.nd, self.parent, self.pos, self.hk, self.hv, self.settled, self.touched,
+                                      self.seen, self.reach))
 
 
 def search_bidirectional(

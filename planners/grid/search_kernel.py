@@ -376,13 +376,6 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
                             ok = False
                     if ok:
                         generated += 1
-                        if exact is not None and trace is None:
-                            # costs are >= 0: a child already as cheap as v cannot improve (CLOSED
-                            # children mostly): skip its closed-form cost (16 % less search time on
-                            # the extended stencil; no gain measured for the trapezoid). The trace
-                            # records every child's cost.
-                            if nd[u, 0] <= gv:
-                                ok = False
                     if ok:
                         if exact is None:
                             if rate is None:
