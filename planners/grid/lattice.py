@@ -21,7 +21,9 @@ the absolute link angles phi_j(s) move linearly by dphi_j = sum_{l <= j} dq_l.
   and the margin m_i(s) = tau_max_i - |tau_i(s)| satisfies m_i(s) >= m_i(a) - s B_i and
   m_i(s) >= m_i(b) - (1 - s) B_i. The larger of the two lines is smallest where they cross,
   at (m_i(a) + m_i(b) - B_i) / 2. So m_i(a) + m_i(b) > B_i proves |tau_i| < tau_max_i on the
-  whole segment.
+  whole segment; so does min(m_i(a), m_i(b)) > C_i = sum_{j >= i} |k_j| dphi_j^2 / 8, the second-order
+  test (the margin lies at most C_i below its chord; see :mod:`planners.problem.motion`). A joint
+  passes when either does.
 * Collisions. Every point of link l lies at p_l + t L_l u(phi_l) and moves by at most
   D_l = sum_{l' <= l} L_l' |dphi_l'| over the segment (|d u / d phi| = 1), hence by at
   most s D_l from q_a and (1 - s) D_l from q_b. The distance from a set of points to an
@@ -78,6 +80,7 @@ PAIR_CHUNK = 1 << 16  # edges per batched motion_valid call
 MARGIN_STEPS_PER_BOUND = 4096.0
 MARGIN_SHRINK = 1e-12  # relative: covers the float64 rounding of the quantisation and of the test
 _NO_TODO = np.zeros(0, dtype=np.int64)
+PAIR_NODES = 1 << 16  # nodes per chunk of certify_safe_pairs
 _E16 = np.zeros((1, 1), dtype=np.uint16)
 _ONE = np.ones(1)
 BUILD_THREADS: int | None = None  # None: one thread per available core (1: the serial build)
@@ -237,6 +240,7 @@ class Lattice:
     _tmarg: np.ndarray | None = None
     _cmarg: np.ndarray | None = None
     _tB: np.ndarray | None = None
+    _tC: np.ndarray | None = None
     _cD: np.ndarray | None = None
     _tq: np.ndarray | None = None
     _cq: np.ndarray | None = None
@@ -366,6 +370,7 @@ class Lattice:
         tm = self._tmarg if lip else empty
         cm = self._cmarg if (lip and self._cmarg is not None) else empty
         tB = self._tB if lip else np.zeros((1, 1))
+        tC = self._tC if lip else np.zeros((1, 1))
         cD = self._cD if (lip and self._cD is not None) else np.zeros((1, 1))
         tq = self._tq if lip else np.zeros(1)
         cq = self._cq if (lip and self._cq is not None) else np.zeros(1)
@@ -375,8 +380,9 @@ class Lattice:
             # nodes whose margins exceed half the largest bound of any direction: an edge
             # between two of them is certified without looking at its direction (vectorised)
             # (compiled, node by node: no (N, n) temporaries at 16 M nodes)
-            safe = _safe_nodes(self.valid, tm, tq, 0.5 * tB.max(axis=0), cm, cq, 0.5 * cD.max(axis=0), use_clear,
-                               np.empty(N, np.bool_))
+            # (per joint the smaller of the two tests' thresholds: two nodes above it pass one of them)
+            safe = _safe_nodes(self.valid, tm, tq, np.minimum(0.5 * tB.max(axis=0), tC.max(axis=0)), cm, cq,
+                               0.5 * cD.max(axis=0), use_clear, np.empty(N, np.bool_))
             ncert = certify_safe_pairs(self, safe, forward)
             np.logical_not(safe, out=safe)
             unsafe = np.logical_and(self.valid.view(np.bool_), safe, out=safe)  # valid and not safe, in place
@@ -384,7 +390,7 @@ class Lattice:
             del safe, unsafe
             # the unsafe nodes are scanned through the mask (an index array would cost 8 bytes a node)
             nc, npend = _edge_pass(_NO_TODO, is_new, False, shape, self.steps, self.dir_offset, forward,
-                                   self.valid, ev, tm, tq, tB, cm, cq, cD, lip, use_clear,
+                                   self.valid, ev, tm, tq, tB, tC, cm, cq, cD, lip, use_clear,
                                    self.edge_bits, pend)
             ncert += nc
         else:
@@ -393,7 +399,7 @@ class Lattice:
                 is_new[new] = 1
             todo = _NO_TODO if whole else new  # a whole build scans every node (no N-long index array)
             ncert, npend = _edge_pass(todo, is_new, full, shape, self.steps, self.dir_offset, forward,
-                                      self.valid, ev, tm, tq, tB, cm, cq, cD, lip, use_clear,
+                                      self.valid, ev, tm, tq, tB, tC, cm, cq, cD, lip, use_clear,
                                       self.edge_bits, pend)
         del is_new
         vs, ds = _extract_pending(pend, D, npend)
@@ -481,6 +487,8 @@ class Lattice:
         k = np.abs(p.arm.gravity_coefficients())
         B = np.flip(np.cumsum(np.flip(k * dphi, axis=1), axis=1), axis=1)  # sum_{j >= i}
         self._tB = B * (1 + 1e-9) + 1e-9
+        C = 0.125 * np.flip(np.cumsum(np.flip(k * dphi * dphi, axis=1), axis=1), axis=1)
+        self._tC = C * (1 + 1e-9) + 1e-9
         self._tq = self._tB.max(axis=0) / MARGIN_STEPS_PER_BOUND
         if p.obstacles:
             self._cmarg = np.zeros((N, n), dtype=np.uint16)
@@ -590,32 +598,63 @@ def build_lattice(
 
 
 def certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> int:
-    """Set the edge bits of every neighbouring pair of safe nodes (numpy slices per direction)."""
-    shape = lat.shape
-    s3 = safe.reshape(shape)
-    b3 = lat.edge_bits.reshape(*shape, lat.edge_bits.shape[1])
-    D = len(lat.steps)
+    """Set the edge bits of every neighbouring pair of safe nodes; returns the pairs (counted once, by
+    their ``forward`` direction). Compiled, each node setting only its own bits (for every direction
+    d with d or its opposite D - 1 - d forward), so chunks of nodes run on the build's threads with no
+    shared bytes: the bits equal a serial pass's (measured 0.64 -> 0.1 s on the 98-direction stencil
+    at 2 deg, where numpy slices per direction wrote 13-byte strided views)."""
+    N = lat.n_nodes
+    safe_u8 = np.ascontiguousarray(safe).view(np.uint8)
+    shape = np.asarray(lat.shape, dtype=np.int64)
+    fwd = np.ascontiguousarray(forward, dtype=np.uint8)
+    starts = range(0, N, PAIR_NODES)
+
+    def chunk(a: int) -> int:
+        return int(_safe_pair_bits(safe_u8, shape, lat.steps, lat.dir_offset, fwd, lat.edge_bits, a,
+                                   min(a + PAIR_NODES, N)))
+
+    return sum(_map_chunks(chunk, starts, min(build_threads(), len(starts))))
+
+
+@njit(cache=True, nogil=True)
+def _safe_pair_bits(safe, shape, steps, offs, forward, bits, lo, hi):  # pragma: no cover - compiled
+    """For v in [lo, hi): bit d of v for every neighbour v + offs[d] (inside the grid) when both are
+    safe and d or its opposite is forward; returns the pairs counted by their forward direction."""
+    n = shape.shape[0]
+    D = steps.shape[0]
+    reach = 1
+    for d in range(D):
+        for a in range(n):
+            reach = max(reach, abs(steps[d, a]))
+    coord = np.empty(n, np.int64)
     count = 0
-    for d in np.flatnonzero(forward):
-        sa, sb = [], []
-        for st, m in zip(lat.steps[d], shape, strict=True):
-            st = int(st)
-            if st > 0:
-                sa.append(slice(0, max(m - st, 0)))
-                sb.append(slice(st, m))
-            elif st < 0:
-                sa.append(slice(-st, m))
-                sb.append(slice(0, max(m + st, 0)))
-            else:
-                sa.append(slice(None))
-                sb.append(slice(None))
-        both = s3[tuple(sa)] & s3[tuple(sb)]
-        count += int(np.count_nonzero(both))
-        o = D - 1 - d
-        va = b3[(*sa, d >> 3)]
-        va |= both.astype(np.uint8) << np.uint8(d & 7)
-        vb = b3[(*sb, o >> 3)]
-        vb |= both.astype(np.uint8) << np.uint8(o & 7)
+    for v in range(lo, hi):
+        if safe[v] == 0:
+            continue
+        r = v
+        interior = True
+        for a in range(n - 1, -1, -1):
+            c = r % shape[a]
+            coord[a] = c
+            r //= shape[a]
+            if c < reach or c > shape[a] - 1 - reach:
+                interior = False
+        for d in range(D):
+            if forward[d] == 0 and forward[D - 1 - d] == 0:
+                continue
+            if not interior:
+                inside = True
+                for a in range(n):
+                    c = coord[a] + steps[d, a]
+                    if c < 0 or c >= shape[a]:
+                        inside = False
+                        break
+                if not inside:
+                    continue
+            if safe[v + offs[d]] != 0:
+                bits[v, d >> 3] |= np.uint8(1 << (d & 7))
+                if forward[d] != 0:
+                    count += 1
     return count
 
 
@@ -706,7 +745,7 @@ def _quantize_into(x, quantum, out):
 
 
 @njit(cache=True)
-def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated, tmarg, tq, tB, cmarg, cq, cD,
+def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated, tmarg, tq, tB, tC, cmarg, cq, cD,
                use_lip, use_clear, bits, pend):
     """Certify edges by the Lipschitz test, or mark them pending for a dense check.
 
@@ -768,7 +807,9 @@ def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated
             certain = use_lip
             if use_lip:
                 for i in range(n):
-                    if (np.float64(tmarg[v, i]) + np.float64(tmarg[u, i])) * tq[i] <= tB[d, i]:
+                    mv = np.float64(tmarg[v, i])
+                    mu = np.float64(tmarg[u, i])
+                    if (mv + mu) * tq[i] <= tB[d, i] and min(mv, mu) * tq[i] <= tC[d, i]:
                         certain = False
                         break
                 if certain and use_clear:
@@ -942,10 +983,11 @@ def warmup_helpers() -> None:
     todo = np.arange(N, dtype=np.int64)
     for full in (True, False):
         for td in (todo, _NO_TODO):
-            _edge_pass(td, valid, full, shape, steps, offs, fwd, valid, valid, u16, q, f64, u16, q, f64, True, True,
-                       bits, pend)
+            _edge_pass(td, valid, full, shape, steps, offs, fwd, valid, valid, u16, q, f64, f64, u16, q, f64, True,
+                       True, bits, pend)
     _edge_pass(todo, valid, True, shape, steps, offs, fwd, valid, valid, np.zeros((1, 1), np.uint16), np.zeros(1),
-               np.zeros((1, 1)), np.zeros((1, 1), np.uint16), np.zeros(1), np.zeros((1, 1)), False, False, bits, pend)
+               np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 1), np.uint16), np.zeros(1), np.zeros((1, 1)), False,
+               False, bits, pend)
     vs, ds = _extract_pending(pend, D, 0)
     _set_bits(bits, vs, ds, offs, D)
     abstract_bits(bits, valid, shape, steps, np.array([3, 1]), np.array([1, 3]), np.zeros(9, np.int64) - 1,

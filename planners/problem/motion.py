@@ -33,7 +33,14 @@ dphi_j = |sum_{l <= j} (q_b - q_a)_l|.
   B_i = w sum_{j >= i} |k_j| dphi_j. The margin m_i = tau_max_i - |tau_i| is then bounded below by
   two lines, m_i(s) >= m_i(s0) - (s - s0) B_i / w and m_i(s) >= m_i(s1) - (s1 - s) B_i / w; the
   larger of the two is smallest where they cross, at (m_i(s0) + m_i(s1) - B_i) / 2. So
-  m_i(s0) + m_i(s1) > B_i proves |tau_i| < tau_max_i on the whole sub-segment.
+  m_i(s0) + m_i(s1) > B_i proves |tau_i| < tau_max_i on the whole sub-segment. Second order:
+  along the sub-segment, in its own parameter, |d^2 tau_i / dt^2| <= 8 C_i with
+  C_i = w^2 sum_{j >= i} |k_j| dphi_j^2 / 8, and a function that far from linear lies at most C_i
+  below the chord between its ends; both tau_max_i - tau_i and tau_max_i + tau_i are such functions
+  and at least min(m_i(s0), m_i(s1)) at the ends, so min(m_i(s0), m_i(s1)) > C_i also proves it.
+  The joint passes when either test does: the first order certifies short segments with large
+  margins, the second long ones whose margins are small but positive (C_i shrinks as w^2, B_i as w:
+  on the 98-direction lattice at 2 deg it certified 80-90 % of the edges the first order left).
 * Collisions. A point of link l is p = sum_{l' < l} L_l' u(phi_l') + t L_l u(phi_l), t in [0, 1],
   with u(phi) = (cos phi, sin phi), |du/dphi| = 1; it moves by at most
   D_l = w sum_{l' <= l} L_l' dphi_l' over the sub-segment. The distance from a set of points
@@ -213,6 +220,7 @@ def certify_motion_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
         return INVALID
     dq = np.empty(n)
     B = np.empty(n)
+    C = np.empty(n)
     D = np.empty(n)
     phi = 0.0
     reach = 0.0
@@ -224,10 +232,13 @@ def certify_motion_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
         B[j] = abs(phi)  # dphi_j for now
     eps_t = 1e-12
     acc = 0.0
+    acc2 = 0.0
     for j in range(n - 1, -1, -1):
         acc += kabs[j] * B[j]
+        acc2 += kabs[j] * (B[j] * B[j])
         eps_t += 1e-12 * kabs[j]
         B[j] = acc * (1.0 + _REL)
+        C[j] = 0.125 * acc2 * (1.0 + _REL)
     pos = np.empty((1, n + 1, 2))
     S0 = np.empty(_STACK)
     S1 = np.empty(_STACK)
@@ -266,7 +277,7 @@ def certify_motion_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
         worst_s = s0
         for i in range(n):
             bound = B[i] * w
-            if TA[sp, i] + TB[sp, i] - 2.0 * eps_t <= bound:
+            if TA[sp, i] + TB[sp, i] - 2.0 * eps_t <= bound and min(TA[sp, i], TB[sp, i]) - eps_t <= C[i] * w * w:
                 fail = True
                 if bound > tol_nm:
                     split = True
