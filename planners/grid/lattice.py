@@ -616,41 +616,49 @@ def certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> i
     return sum(_map_chunks(chunk, starts, min(build_threads(), len(starts))))
 
 
+@njit(cache=True, inline="always")
+def _coords_of(v, shape, reach, coord):  # pragma: no cover - compiled
+    """C-order coordinates of node v into coord; whether every coordinate is ``reach`` from the faces."""
+    r = v
+    interior = True
+    for a in range(shape.shape[0] - 1, -1, -1):
+        c = r % shape[a]
+        coord[a] = c
+        r //= shape[a]
+        if c < reach or c > shape[a] - 1 - reach:
+            interior = False
+    return interior
+
+
+@njit(cache=True, inline="always")
+def _inside(coord, steps, d, shape):  # pragma: no cover - compiled
+    """Whether the node at coord + steps[d] lies in the grid."""
+    ok = True
+    for a in range(shape.shape[0]):
+        c = coord[a] + steps[d, a]
+        if c < 0 or c >= shape[a]:
+            ok = False
+    return ok
+
+
 @njit(cache=True, nogil=True)
 def _safe_pair_bits(safe, shape, steps, offs, forward, bits, lo, hi):  # pragma: no cover - compiled
     """For v in [lo, hi): bit d of v for every neighbour v + offs[d] (inside the grid) when both are
     safe and d or its opposite is forward; returns the pairs counted by their forward direction."""
     n = shape.shape[0]
     D = steps.shape[0]
-    reach = 1
-    for d in range(D):
-        for a in range(n):
-            reach = max(reach, abs(steps[d, a]))
+    reach = max(1, np.max(np.abs(steps)))  # nodes this far from every face have all neighbours inside
     coord = np.empty(n, np.int64)
     count = 0
     for v in range(lo, hi):
         if safe[v] == 0:
             continue
-        r = v
-        interior = True
-        for a in range(n - 1, -1, -1):
-            c = r % shape[a]
-            coord[a] = c
-            r //= shape[a]
-            if c < reach or c > shape[a] - 1 - reach:
-                interior = False
+        interior = _coords_of(v, shape, reach, coord)
         for d in range(D):
             if forward[d] == 0 and forward[D - 1 - d] == 0:
                 continue
-            if not interior:
-                inside = True
-                for a in range(n):
-                    c = coord[a] + steps[d, a]
-                    if c < 0 or c >= shape[a]:
-                        inside = False
-                        break
-                if not inside:
-                    continue
+            if not interior and not _inside(coord, steps, d, shape):
+                continue
             if safe[v + offs[d]] != 0:
                 bits[v, d >> 3] |= np.uint8(1 << (d & 7))
                 if forward[d] != 0:
@@ -757,10 +765,7 @@ def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated
     """
     n = shape.shape[0]
     D = steps.shape[0]
-    reach = 1  # the largest step component: nodes this far from every face have all neighbours inside
-    for d in range(D):
-        for a in range(n):
-            reach = max(reach, abs(steps[d, a]))
+    reach = max(1, np.max(np.abs(steps)))  # nodes this far from every face have all neighbours inside
     coord = np.empty(n, np.int64)
     ncert = 0
     npend = 0
@@ -776,26 +781,12 @@ def _edge_pass(todo, is_new, full, shape, steps, offs, forward, valid, evaluated
             v = todo[ii]
         if valid[v] == 0:
             continue
-        r = v
-        interior = True
-        for a in range(n - 1, -1, -1):
-            c = r % shape[a]
-            coord[a] = c
-            r //= shape[a]
-            if c < reach or c > shape[a] - 1 - reach:
-                interior = False
+        interior = _coords_of(v, shape, reach, coord)
         for d in range(D):
             if full and forward[d] == 0:
                 continue
-            if not interior:
-                inside = True
-                for a in range(n):
-                    c = coord[a] + steps[d, a]
-                    if c < 0 or c >= shape[a]:
-                        inside = False
-                        break
-                if not inside:
-                    continue
+            if not interior and not _inside(coord, steps, d, shape):
+                continue
             u = v + offs[d]
             if valid[u] == 0:
                 continue
