@@ -152,3 +152,24 @@ def test_zero_length_and_bounds():
     verdict, s = problem.motion_verdicts(q, out)
     assert int(verdict) == INVALID and float(s) == 1.0
     assert TOL_NM > 0 and TOL_M > 0
+
+
+@pytest.mark.parametrize("half_deg", [1.0, 4.0, 12.0])
+def test_a_motion_over_the_torque_peak_is_judged_by_the_peak(half_deg):
+    """One link, tau = k cos q: the motion -d -> +d passes the peak k at q = 0, between two ends of
+    torque k cos d. With tau_max just above the peak the motion is valid (certified: the second-order
+    test needs only min(end margins) > k (2 d)^2 / 8 >= k (1 - cos d), the dip below the chord);
+    just below the peak it is invalid at q = 0, and must not be certified however valid its ends."""
+    from dynamics.arm import PlanarArm
+    from planners.problem import Problem
+
+    arm = PlanarArm([0.6], [2.0], payload=1.0)
+    k = float(arm.gravity_coefficients()[0])
+    d = np.deg2rad(half_deg)
+    qa, qb = np.array([[-d]]), np.array([[d]])
+    dip = 1.0 - np.cos(d)  # (peak - ends) / k
+    for limit, expect in ((1 + 1e-6, True), (1 + 1e-3, True), (1 - 0.5 * dip, False), (1 - 1e-3 * dip, False)):
+        p = Problem(arm=arm, q_min=np.deg2rad([-90]), q_max=np.deg2rad([90]), tau_max=np.array([k * limit]),
+                    start=np.deg2rad([-80.0]), goal=np.deg2rad([70.0]), name="peak")
+        assert bool(p.is_valid(qa)[0]) and bool(p.is_valid(qb)[0])  # both ends are valid
+        assert bool(p.motion_valid(qa, qb)[0]) is expect, (half_deg, limit)
