@@ -19,6 +19,8 @@ from planners.base import Budget, get_planner
 from planners.problem import Problem
 from planners.problem.obstacles import Circle
 
+OPTIMALITY_REPEATS = 3  # interleaved runs per planner and scenario; the best time is reported
+
 
 def random_cluttered_problem(seed: int, scenario: str = "thesis-lift", discs: tuple[int, int] = (3, 7)) -> Problem:
     """A shipped scenario's arm among a random number of discs (radius 0.04-0.12 m), random valid ends.
@@ -91,16 +93,20 @@ def perf_optimality(quick: bool = False, resolution_deg: float = 2.0) -> list[di
 
     Per scenario: the estimate (:func:`benchmarks.optimum.estimate_optimum`) with its relative
     error bar, and ``dijkstra`` full, ``dijkstra`` extended and ``fast_marching`` at
-    ``resolution_deg``: time, exact static cost of the path, gap to the estimate, and time
-    relative to ``dijkstra`` full measured in the same run.
+    ``resolution_deg``: time (the three run interleaved, best of ``OPTIMALITY_REPEATS``, after every
+    kernel the planners use is compiled), exact static cost of the path, gap to the estimate, and
+    time relative to ``dijkstra`` full measured in the same run.
     """
     if quick:
         return []
     from benchmarks.optimum import estimate_optimum
+    from benchmarks.perf.grid import _interleaved_best
     from benchmarks.scenarios import list_scenarios, load_scenario
-    from planners.grid.lattice import warmup
+    from planners.grid.fast_marching import warmup as fm_warmup
+    from planners.grid.grid_planners import warmup
 
     warmup()
+    fm_warmup()
     rows: list[dict] = []
     for name in list_scenarios():
         p = load_scenario(name)
@@ -110,12 +116,13 @@ def perf_optimality(quick: bool = False, resolution_deg: float = 2.0) -> list[di
                      "cost": est.estimate, "error_bar_rel": est.error_bar_rel, "method": est.method,
                      "total_time_s": est.seconds, "best_path_cost": est.best_path_cost})
         ref_t = None
-        for impl, planner, opts in (("dijkstra-full", "dijkstra", {"connectivity": "full"}),
-                                    ("dijkstra-extended", "dijkstra", {"connectivity": "extended"}),
-                                    ("fast_marching", "fast_marching", {})):
-            t0 = time.perf_counter()
-            plan = get_planner(planner, resolution_deg=resolution_deg, **opts).plan(p, Budget(600))
-            t = time.perf_counter() - t0
+        entries = (("dijkstra-full", "dijkstra", {"connectivity": "full"}),
+                   ("dijkstra-extended", "dijkstra", {"connectivity": "extended"}),
+                   ("fast_marching", "fast_marching", {}))
+        timed = _interleaved_best([lambda planner=planner, opts=opts, p=p: get_planner(
+            planner, resolution_deg=resolution_deg, **opts).plan(p, Budget(600)) for _, planner, opts in entries],
+            OPTIMALITY_REPEATS)
+        for (impl, _, _), (plan, t) in zip(entries, timed, strict=True):
             cost = float(p.path_static_cost_exact(plan.waypoints)) if plan.solved else math.nan
             ref_t = t if impl == "dijkstra-full" else ref_t
             rows.append({"section": "grid", "case": case, "implementation": impl, "status": plan.status.value,

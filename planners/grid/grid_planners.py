@@ -336,6 +336,9 @@ class DijkstraPlanner(_LatticePlanner):
 
     Exact on its lattice: the returned cost is the smallest trapezoid cost of any lattice
     path between the start's and the goal's nearest valid nodes, plus the two connectors.
+    By default (``search_direction="auto"``) the search runs from both ends at once on two cores
+    (:mod:`planners.grid.bidirectional`): the same optimum and, where it is unique, the same path;
+    ``stats["search_direction"]`` says which ran.
     """
 
     name = "dijkstra"

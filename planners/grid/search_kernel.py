@@ -35,6 +35,9 @@ nodes (62 k entries at most on the 2.1 M-node thesis-lift lattice at 2 deg). The
 thesis-lift lattice it searched 10-25 % faster than the binary heap
 (the two kernels run interleaved, best of 4, on a shared machine).
 
+``dijkstra`` runs this kernel from both ends at once by default (:mod:`planners.grid.bidirectional`:
+two searches of this kernel, ``settled`` and ``touched`` recording what each half did).
+
 The compiled function runs a bounded number of expansions and returns, so the Python
 wrapper checks the deadline every ``chunk`` expansions, grows the heap when it is full, and
 resumes; compile time is paid by :func:`warmup` (numba ``cache=True`` keeps it on disk).
