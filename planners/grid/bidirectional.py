@@ -42,8 +42,8 @@ import numpy as np
 from numba import njit
 
 from planners.grid import search_kernel as sk
-from planners.grid.exact_edges import edge_cost, node_features, thread_copy
-from planners.grid.search_kernel import TOUCH_SHIFT, SearchResult, StrideGraph
+from planners.grid.exact_edges import node_edge_costs, thread_copy
+from planners.grid.search_kernel import TOUCH_SHIFT, SearchResult, StrideGraph, trapezoid
 from planners.grid.threads import cores, shared_pool
 
 ROUND = 8192  # expansions per half and round (two barriers per round, about 0.1 ms)
@@ -126,7 +126,8 @@ def _meet(settled, n, nd, rate, bits, dir_off, dir_len, exact, g_other, touched_
             rv = nd[v, 1]
         else:
             rv = rate[v]
-        feats = False
+        ecost = dir_len  # (unused without an exact model; typed like the cost buffer)
+        costed = False
         for byte in range(nbytes):
             b8 = bits[v, byte]
             d = byte * 8
@@ -143,12 +144,12 @@ def _meet(settled, n, nd, rate, bits, dir_off, dir_len, exact, g_other, touched_
                                 ru = nd[u, 1]
                             else:
                                 ru = rate[u]
-                            w = 0.5 * (rv + ru) * dir_len[d]
+                            w = trapezoid(rv, ru, dir_len[d])
                         else:
-                            if not feats:
-                                node_features(v, exact)
-                                feats = True
-                            w = edge_cost(exact, d)
+                            if not costed:
+                                ecost = node_edge_costs(v, exact)  # the kernel's own costs of v's edges
+                                costed = True
+                            w = ecost[d]
                         c = gv + w + go
                         if c < best[0]:
                             best[0] = c
@@ -167,10 +168,9 @@ def _path_cost(path, dirs, g0, rates, dir_len, exact):  # pragma: no cover - com
         v = path[i]
         d = dirs[i]
         if exact is None:
-            g = g + 0.5 * (rates[v] + rates[path[i + 1]]) * dir_len[d]
+            g = g + trapezoid(rates[v], rates[path[i + 1]], dir_len[d])
         else:
-            node_features(v, exact)
-            g = g + edge_cost(exact, d)
+            g = g + node_edge_costs(v, exact)[d]
     return g
 
 

@@ -79,7 +79,7 @@ PAIR_CHUNK = 1 << 16  # edges per batched motion_valid call
 # float32 margins took 2 bytes more per joint and node, 98 MB on the 1 deg thesis-lift lattice)
 MARGIN_STEPS_PER_BOUND = 4096.0
 MARGIN_SHRINK = 1e-12  # relative: covers the float64 rounding of the quantisation and of the test
-_NO_TODO = np.zeros(0, dtype=np.int64)
+_SCAN_ALL = np.zeros(0, dtype=np.int64)  # an empty node list: _edge_pass scans every node
 PAIR_NODES = 1 << 16  # nodes per chunk of certify_safe_pairs
 _E16 = np.zeros((1, 1), dtype=np.uint16)
 _ONE = np.ones(1)
@@ -389,7 +389,7 @@ class Lattice:
             is_new = unsafe.view(np.uint8)
             del safe, unsafe
             # the unsafe nodes are scanned through the mask (an index array would cost 8 bytes a node)
-            nc, npend = _edge_pass(_NO_TODO, is_new, False, shape, self.steps, self.dir_offset, forward,
+            nc, npend = _edge_pass(_SCAN_ALL, is_new, False, shape, self.steps, self.dir_offset, forward,
                                    self.valid, ev, tm, tq, tB, tC, cm, cq, cD, lip, use_clear,
                                    self.edge_bits, pend)
             ncert += nc
@@ -397,7 +397,7 @@ class Lattice:
             is_new = np.zeros(1 if full else N, dtype=np.uint8)
             if not full:
                 is_new[new] = 1
-            todo = _NO_TODO if whole else new  # a whole build scans every node (no N-long index array)
+            todo = _SCAN_ALL if whole else new  # a whole build scans every node (no N-long index array)
             ncert, npend = _edge_pass(todo, is_new, full, shape, self.steps, self.dir_offset, forward,
                                       self.valid, ev, tm, tq, tB, tC, cm, cq, cD, lip, use_clear,
                                       self.edge_bits, pend)
@@ -973,7 +973,7 @@ def warmup_helpers() -> None:
     fwd = (np.arange(D) >= D // 2).astype(np.uint8)
     todo = np.arange(N, dtype=np.int64)
     for full in (True, False):
-        for td in (todo, _NO_TODO):
+        for td in (todo, _SCAN_ALL):
             _edge_pass(td, valid, full, shape, steps, offs, fwd, valid, valid, u16, q, f64, f64, u16, q, f64, True,
                        True, bits, pend)
     _edge_pass(todo, valid, True, shape, steps, offs, fwd, valid, valid, np.zeros((1, 1), np.uint16), np.zeros(1),

@@ -72,8 +72,8 @@ TOUCH_SHIFT = 6  # nodes per block of the ``touched`` map of _run: 64
 def use_compact(graph: StrideGraph) -> bool:
     """Whether the search reads the rates from the graph instead of a copy beside g: on lattices of
     ``COMPACT_NODES`` and more (memory), and with exact edge costs, whose relaxations never read a
-    neighbour's rate (8 bytes per node instead of 16 on the cache lines every relaxation touches:
-    measured 1.3x faster on the extended stencil)."""
+    neighbour's rate (8 bytes per node instead of 16: half the search's memory for g; the search time
+    on the extended stencil at 2 deg was unchanged within this VM's noise)."""
     return graph.n_nodes >= COMPACT_NODES or graph.exact is not None
 
 
@@ -177,6 +177,13 @@ class SearchResult:
 
 
 # ----------------------------------------------------------------------------- compiled parts
+
+
+@njit(cache=True, inline="always")
+def trapezoid(ra, rb, length):
+    """The trapezoid cost of an edge of ``length`` between nodes of rates ra, rb (the one formula:
+    the kernel and :mod:`planners.grid.bidirectional` call it, so their sums agree bit for bit)."""
+    return 0.5 * (ra + rb) * length
 
 
 @njit(cache=True, inline="always")
@@ -385,7 +392,7 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
                                 ru = nd[u, 1]
                             else:
                                 ru = rate[u]
-                            ng = gv + 0.5 * (rv + ru) * dir_len[d]
+                            ng = gv + trapezoid(rv, ru, dir_len[d])
                         else:
                             ng = gv + ecost[d]
                         if trace is not None:
