@@ -162,14 +162,24 @@ def test_narrow_band_changes_nothing_below_it_and_the_planner_reruns_when_it_cut
     assert banded.stats["narrow_band"] >= banded.stats["u_start"]
     assert banded.stats["u_start"] == ref.stats["u_start"]
     assert np.array_equal(banded.waypoints, ref.waypoints)
-    monkeypatch.setattr(fm, "BAND_FACTOR", 0.5)  # a band that cannot hold the start
+    # scikit-fmm's band: a valid coarse path's cost; with a factor that cannot hold the start, the rerun
+    sk = get_planner("fast_marching", resolution_deg=4, engine="scikit-fmm").plan(p)
+    assert sk.stats["narrow_band"] >= sk.stats["u_start"] and "narrow_band_rerun" not in sk.stats
+    assert sk.stats["u_start"] == ref.stats["u_start"] and np.array_equal(sk.waypoints, ref.waypoints)
+    monkeypatch.setattr(fm, "BAND_FACTOR", 0.5)
+    rerun = get_planner("fast_marching", resolution_deg=4, engine="scikit-fmm").plan(p)
+    assert rerun.stats["narrow_band_rerun"] is True
+    assert rerun.stats["u_start"] == ref.stats["u_start"] and np.array_equal(rerun.waypoints, ref.waypoints)
+    # the compiled early stop watching the wrong nodes (the goal's): the start is left inf, the planner reruns
+    monkeypatch.setattr(fm, "_start_box", lambda problem, shape, q_lo, h: np.array(
+        [np.ravel_multi_index(tuple(np.round((np.asarray(problem.goal) - q_lo) / h).astype(int)), shape)]))
     rerun = get_planner("fast_marching", resolution_deg=4).plan(p)
     assert rerun.stats["narrow_band_rerun"] is True
     assert rerun.stats["u_start"] == ref.stats["u_start"] and np.array_equal(rerun.waypoints, ref.waypoints)
 
 
 def test_new_fast_marching_options_are_validated():
-    for bad in ({"relax_rounds": -1}, {"relax_rounds": 1.5}, {"narrow_band": "yes"}):
+    for bad in ({"relax_rounds": -1}, {"relax_rounds": 1.5}, {"narrow_band": "yes"}, {"engine": "fmm"}):
         with pytest.raises(PlannerOptionError):
             get_planner("fast_marching", **bad)
     plan = get_planner("fast_marching", resolution_deg=6, relax_rounds=0).plan(load_scenario("two-link"))

@@ -3,9 +3,12 @@
 The static objective J = integral of c(q(s)) ds over joint-space arc length is a weighted
 geodesic distance, so its value function from the goal, u(q) = min over valid paths q -> goal
 of J, solves the eikonal equation |grad u| = c(q) in the valid region, u = 0 at the goal.
-scikit-fmm (``skfmm.travel_time``, speed 1 / c, first- or second-order upwind stencil)
+scikit-fmm's scheme (``skfmm.travel_time``, speed 1 / c, first- or second-order upwind stencil)
 solves it on the joint grid q_lo + k h; invalid configurations are masked out, so the front
-never enters them. Unlike a lattice search, whose value converges to the lattice metric's
+never enters them. The march runs compiled (:mod:`planners.grid.fmm_kernel`, the same floats as
+scikit-fmm, bit for bit, tested against it; 1.3-1.5x faster, and without the masked-array
+passes around the call: thesis-lift at 2 deg, 1.67 s -> 1.00 s for the whole plan);
+``engine = "scikit-fmm"`` runs scikit-fmm itself. Unlike a lattice search, whose value converges to the lattice metric's
 optimum (a few percent above the continuous one, the stencil's distortion), u converges to
 the continuous optimum as h -> 0 (first order near kinks and masks, second order where u is
 smooth).
@@ -22,19 +25,22 @@ a smaller floor, 1e-9, made scikit-fmm leave the start's node unreached on two-l
 Nodes. Validity and rate of every node come from the problem's batched functions (torques and
 clearances once per node), in chunks on the lattice build's threads (:func:`evaluate_nodes`).
 
-Band. Fast marching freezes nodes in increasing order of u and never changes a frozen value,
-and the path needs u only below about u(start). On grids of at least ``BAND_MIN_NODES`` nodes
+Early stop. Fast marching freezes nodes in increasing order of u and never changes a frozen
+value, and the path needs u only below about u(start). The compiled march stops as soon as the
+start's cell corners and the nodes one beyond them (4^n nodes, ``WATCH_CELLS``) are frozen: the
+values the descent's first steps read, every frozen one the unbounded run's (thesis-lift at 2 deg:
+71 % of the grid frozen). With scikit-fmm, on grids of at least ``BAND_MIN_NODES`` nodes
 the planner first finds a cheap valid path (``dijkstra`` at ``BOUND_COARSENING`` x the
 spacing; its exact cost U is at least the optimum, and u(start) lies a few per cent above the
 optimum) and stops scikit-fmm's front once it passes B = ``BAND_FACTOR`` x U plus
 ``BAND_START_CELLS`` sqrt(n) h c(start), the start's neighbourhood the descent reads (its
-``narrow`` option): every node below B gets exactly the unbounded run's value. If the descent
+``narrow`` option): every node below B gets exactly the unbounded run's value. Either way, if the descent
 reads a valid node the band left at inf (or the start's cell is unreached), and that node's
 connected component of valid nodes holds a frozen one (else the front never gets there, band
 or not), the planner reruns without the band; so the band changes the time only, never
 u(start) or the path (``narrow_band = false`` turns it off; ``stats["narrow_band_rerun"]``
 says when it was rerun). It saves the 10-20 % of the grid above B on the shipped scenarios
-(their start hangs low, so most of the grid lies below u(start)).
+(their start hangs low, so most of the grid lies below u(start)); the compiled early stop saves 20-38 %.
 
 Path. From the start, steps of ``step_fraction`` x h against the gradient of u (second-order
 Runge-Kutta on the normalised field), the gradient being interpolated (multilinear) from
@@ -69,11 +75,11 @@ The returned path is costed by the exact closed form (``problem.path_static_cost
 status is exact only when it is certified valid.
 ``stats["u_start"]`` stays the value of the grid, unchanged by repair and relaxation.
 
-Known limits of scikit-fmm (its issues 18, 28, 37, 80): order 2 can raise "Negative
-discriminant" on rough speed fields (the planner then reruns order 1 and says so in the
-stats); the value is least accurate right at the source (hence the straight join); the
-upwind stencil uses axis neighbours only, so a passage only one node wide diagonally is
-closed to the front.
+Known limits of scikit-fmm's scheme, the compiled kernel's too (scikit-fmm issues 18, 28, 37, 80):
+order 2 can fail ("Unreachable voxel") on rough speed fields (the planner then reruns order 1
+and says so in the stats); order 1 takes a negative discriminant as zero; the value is least
+accurate right at the source (hence the straight join); the upwind stencil uses axis neighbours
+only, so a passage only one node wide diagonally is closed to the front.
 """
 
 from __future__ import annotations
@@ -94,11 +100,14 @@ from planners.problem import Problem
 BAND_FACTOR = 1.05  # narrow band = this x the cost of a valid coarse path (see _path_bound) ...
 BAND_START_CELLS = 4.0  # ... + this x sqrt(n) h c(start): the start's neighbourhood the descent reads
 BAND_MIN_NODES = 200_000
+ENGINES = ("compiled", "scikit-fmm")  # the march: planners.grid.fmm_kernel, or skfmm.travel_time itself
+WATCH_CELLS = 1  # the compiled early stop waits for the start's cell corners and this many nodes beyond, per axis
 BOUND_COARSENING = 5  # the bound's lattice spacing / the grid's
 RELAX_STEP = 0.125  # relax_path's largest move, in grid spacings
 RATE_FLOOR = 1e-6  # relative to max c: speed = 1 / max(c, RATE_FLOOR * max c)
 # bytes per grid node: valid, rate/speed, phi (+mask), travel time (+mask) and scikit-fmm's own
-# arrays (flags, heap index, distance), measured ~ 60 B on this version; gradients (n x 8 B)
+# arrays (flags, heap index, distance), measured ~ 60 B on this version; the compiled kernel's padded
+# phi, speed, t, sign, flag, heap index and entry, the copy out: ~ 60 B; gradients (n x 8 B)
 FMM_BYTES_PER_NODE = 64
 
 
@@ -112,8 +121,11 @@ class FastMarchingOptions(PlannerOptions):
         step_fraction: descent step as a fraction of h (0 < f <= 1).
         relax_rounds: rounds of :func:`planners.grid.path_repair.relax_path` on the descended
             path (each move checked, the cost never rises); 0: the descended path as it is.
-        narrow_band: bound scikit-fmm's front by a valid coarse path's cost (the value at
-            the start and the path are unchanged, see :func:`value_function`); False: the whole grid.
+        narrow_band: stop the front early, the value at the start and the path unchanged (see
+            :func:`value_function`): the compiled engine once the start's neighbourhood is frozen,
+            scikit-fmm at a valid coarse path's cost; False: the whole grid.
+        engine: "compiled" (:mod:`planners.grid.fmm_kernel`, scikit-fmm's scheme, equal to it value
+            for value) or "scikit-fmm" (``skfmm.travel_time`` itself).
     """
 
     resolution_deg: float = 3.0
@@ -121,6 +133,7 @@ class FastMarchingOptions(PlannerOptions):
     step_fraction: float = 0.5
     relax_rounds: int = 10
     narrow_band: bool = True
+    engine: str = "compiled"
 
     def __post_init__(self) -> None:
         r = self.resolution_deg
@@ -136,6 +149,8 @@ class FastMarchingOptions(PlannerOptions):
             raise ValueError(f"relax_rounds must be a whole number >= 0, got {r!r}")
         if not isinstance(self.narrow_band, bool):
             raise ValueError(f"narrow_band must be true or false, got {self.narrow_band!r}")
+        if self.engine not in ENGINES:
+            raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
 
 
 @dataclass
@@ -229,27 +244,37 @@ def evaluate_nodes(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h
 
 def value_function(problem: Problem, resolution_rad: float, order: int = 2,
                    deadline: float | None = None, align_goal: bool = True, narrow: float = 0.0,
-                   nodes: tuple[np.ndarray, np.ndarray] | None = None) -> ValueField:
+                   nodes: tuple[np.ndarray, np.ndarray] | None = None, engine: str = "compiled",
+                   stop_at_start: bool = False) -> ValueField:
     """u on the grid of spacing ``resolution_rad`` (see the module docstring). Raises ValueError if too large.
+
+    ``engine``: "compiled" (:mod:`planners.grid.fmm_kernel`, scikit-fmm's scheme, equal to it value
+    for value, about 1.3x faster on its own and without the masked-array passes around it) or
+    "scikit-fmm" (``skfmm.travel_time`` itself).
 
     ``align_goal``: the grid is q_goal + k h (inside the bounds), so the source sits on a node and
     looks the same at every spacing; its error is then a smooth function of h, which Richardson's
     extrapolation needs (with nodes at q_min + k h the 4.5 / 3 / 2 deg values on thesis-lift were
     not monotone). False: nodes at q_min + k h, like the lattice.
 
-    ``narrow``: a bound B on u, (N·m)^2·rad (0: none). scikit-fmm then stops its front once
-    the smallest tentative value exceeds B (its ``narrow`` band, on the travel time B - c(goal) r0):
+    ``narrow``: a bound B on u, (N·m)^2·rad (0: none). The front stops once the smallest tentative
+    value exceeds B (scikit-fmm's ``narrow`` band, on the travel time B - c(goal) r0):
     fast marching freezes nodes in increasing order of u and never changes a frozen value,
     so every node with u <= B gets exactly the value of the unbounded run, and the others are
     left inf. What a caller reads below B is therefore unchanged; a *valid* node with u = inf
     it reads may be one the band cut off (``descend`` counts those, the planner then reruns
     without the band).
 
+    ``stop_at_start`` (compiled engine): the front stops as soon as the valid nodes of the box of
+    the start's cell corners and ``WATCH_CELLS`` nodes beyond them (4^n nodes: what the descent's
+    first steps read) are frozen; as with ``narrow``, every frozen value is the unbounded run's.
+    ``stats["narrow_band"]`` is then the last frozen value.
+
     ``nodes``: (valid (N,) bool, rate (N,)) of this grid from an earlier call (same problem,
     spacing and alignment), instead of evaluating them again.
     """
-    import skfmm
-
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
     t0 = time.perf_counter()
     h = float(resolution_rad)
     qmin, qmax, goal = (np.asarray(x, float) for x in (problem.q_min, problem.q_max, problem.goal))
@@ -260,45 +285,76 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     t_nodes = time.perf_counter() - t0
     n = len(shape)
     r0 = h * max(1.0, 0.5 * math.sqrt(n) * 1.01)
-    d2 = np.zeros(shape)
-    for a in range(n):
-        sh = [1] * n
-        sh[a] = shape[a]
-        d2 += ((q_lo[a] + np.arange(shape[a]) * h - problem.goal[a]) ** 2).reshape(sh)
-    phi = np.sqrt(d2, out=d2)
-    phi -= r0
     vmask = valid.reshape(shape)
     cmax = float(rate[valid].max()) if valid.any() else 1.0
     floor = RATE_FLOOR * cmax if cmax > 0 else 1.0
-    speed = 1.0 / np.maximum(rate.reshape(shape), floor)
-    speed[~vmask] = 1.0  # masked anyway; keeps the array finite
-    phi_m = np.ma.MaskedArray(phi, mask=~vmask)
     used = int(order)
     fallback = ""
     c_goal = float(problem.static_cost_rate(problem.goal))
     band = max(float(narrow) - c_goal * r0, 0.0) if narrow and narrow > 0 else 0.0
     if narrow and narrow > 0 and band == 0.0:
         band = 1e-300  # a bound below the source's own value: only the source's neighbours
-    try:
-        t = skfmm.travel_time(phi_m, speed, dx=h, order=used, narrow=band)
-    except (RuntimeError, ValueError) as exc:
-        if used == 1:
-            raise
-        fallback = str(exc)
-        used = 1
-        t = skfmm.travel_time(phi_m, speed, dx=h, order=1, narrow=band)
-    del phi, phi_m, speed
-    u = np.ma.filled(t, np.inf) if np.ma.isMaskedArray(t) else np.asarray(t)
-    u = np.asarray(u, dtype=np.float64)
-    u[~np.isfinite(u) | ~vmask] = np.inf
+    extra: dict[str, Any] = {}
+    if engine == "compiled":
+        from planners.grid import fmm_kernel as fk
+
+        watch = _start_box(problem, shape, q_lo, h) if stop_at_start else None
+        t, status, kst = fk.point_source_march(valid, rate, shape, q_lo, h, goal, r0, floor, used, band, watch)
+        if status != fk.OK and used == 2 and status != fk.NO_SOURCE:
+            fallback = fk.STATUS_TEXT[status]
+            used = 1
+            t, status, kst = fk.point_source_march(valid, rate, shape, q_lo, h, goal, r0, floor, 1, band, watch)
+        if status == fk.NO_SOURCE:
+            raise ValueError(f"fast marching: {fk.STATUS_TEXT[status]} (the goal's neighbours are all invalid)")
+        if status != fk.OK:
+            raise RuntimeError(f"fast marching failed: {fk.STATUS_TEXT[status]}")
+        u = t
+        extra["frozen_nodes"] = int(kst[0])
+        if watch is not None:
+            fin = np.isfinite(u)
+            narrow = float(u[fin].max()) + c_goal * r0 if fin.any() else 0.0
+    else:
+        import skfmm
+
+        d2 = np.zeros(shape)
+        for a in range(n):
+            sh = [1] * n
+            sh[a] = shape[a]
+            d2 += ((q_lo[a] + np.arange(shape[a]) * h - problem.goal[a]) ** 2).reshape(sh)
+        phi = np.sqrt(d2, out=d2)
+        phi -= r0
+        speed = 1.0 / np.maximum(rate.reshape(shape), floor)
+        speed[~vmask] = 1.0  # masked anyway; keeps the array finite
+        phi_m = np.ma.MaskedArray(phi, mask=~vmask)
+        try:
+            t = skfmm.travel_time(phi_m, speed, dx=h, order=used, narrow=band)
+        except (RuntimeError, ValueError) as exc:
+            if used == 1:
+                raise
+            fallback = str(exc)
+            used = 1
+            t = skfmm.travel_time(phi_m, speed, dx=h, order=1, narrow=band)
+        del phi, phi_m, speed
+        u = np.ma.filled(t, np.inf) if np.ma.isMaskedArray(t) else np.asarray(t)
+        u = np.asarray(u, dtype=np.float64)
+        u[~np.isfinite(u) | ~vmask] = np.inf
     u += c_goal * r0  # inf stays inf
     stats = {"fmm_time_s": time.perf_counter() - t0 - t_nodes, "node_time_s": t_nodes,
              "grid_nodes": int(valid.size), "grid_shape": list(shape), "valid_fraction": float(valid.mean()),
-             "source_radius_rad": r0, "rate_floor": floor, "order_used": used,
-             "narrow_band": float(narrow) if narrow and narrow > 0 else 0.0}
+             "source_radius_rad": r0, "rate_floor": floor, "order_used": used, "engine": engine,
+             "narrow_band": float(narrow) if narrow and narrow > 0 else 0.0, **extra}
     if fallback:
         stats["order_fallback"] = f"order 2 failed ({fallback}); order 1 used"
     return ValueField(shape=tuple(shape), q_lo=q_lo, h=h, valid=vmask, u=u, order=used, stats=stats, rate=rate)
+
+
+def _start_box(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h: float) -> np.ndarray:
+    """Flat indices of the nodes within ``WATCH_CELLS`` of the start's cell (its corners included)."""
+    m = np.asarray(shape)
+    k0 = np.clip(np.floor((np.asarray(problem.start, float) - q_lo) / h).astype(np.int64), 0, np.maximum(m - 2, 0))
+    axes = [np.arange(max(k - WATCH_CELLS, 0), min(k + 2 + WATCH_CELLS, mm)) for k, mm in zip(k0, m, strict=True)]
+    grid = np.meshgrid(*axes, indexing="ij")
+    return np.ravel_multi_index(tuple(g.reshape(-1) for g in grid), shape).astype(np.int64)
 
 
 def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
@@ -404,14 +460,16 @@ class FastMarchingPlanner(Planner):
         deadline = budget.deadline(t0)
         h = float(np.deg2rad(o.resolution_deg))
         stats: dict[str, Any] = {}
-        bound = _path_bound(problem, o, deadline, stats) if o.narrow_band else math.inf
+        compiled = o.engine == "compiled"
+        bound = _path_bound(problem, o, deadline, stats) if o.narrow_band and not compiled else math.inf
         # the descent reads nodes up to ~2 cells around its points, and u falls along it: the band must
         # also hold the start's neighbourhood, u(start) + about 2 sqrt(n) h c(start)
         c_start = float(problem.static_cost_rate(np.asarray(problem.start, float)))
         margin = BAND_START_CELLS * math.sqrt(problem.n) * h * c_start
         narrow = BAND_FACTOR * bound + margin if math.isfinite(bound) else 0.0
+        stop = compiled and o.narrow_band  # the compiled march stops once the start's neighbourhood is frozen
         try:
-            fld = value_function(problem, h, o.order, deadline, narrow=narrow)
+            fld = value_function(problem, h, o.order, deadline, narrow=narrow, engine=o.engine, stop_at_start=stop)
         except TimeoutError:
             return Plan(status=PlanStatus.TIMEOUT, stats=stats,
                         message=f"time limit ({budget.time_limit_s:g} s) reached while evaluating the grid")
@@ -419,7 +477,7 @@ class FastMarchingPlanner(Planner):
         t1 = time.perf_counter()
         u_start = fld.value(problem.start)
         path, why = descend(problem, fld, o.step_fraction, deadline) if np.isfinite(u_start) else (None, "")
-        if narrow and (not np.isfinite(u_start) or fld.stats.get("band_hits", 0) > 0):
+        if (narrow or stop) and (not np.isfinite(u_start) or fld.stats.get("band_hits", 0) > 0):
             # a valid node the descent reads is inf: cut off by the band, or in a pocket the front never
             # reaches (no node of its connected component is frozen; inf in the unbounded run too)
             reach = _frozen_components(fld)
@@ -434,12 +492,14 @@ class FastMarchingPlanner(Planner):
         if cut:
             stats["narrow_band_rerun"] = True
             try:
-                fld = value_function(problem, h, o.order, deadline, nodes=(fld.valid.reshape(-1), fld.rate))
+                fld = value_function(problem, h, o.order, deadline, nodes=(fld.valid.reshape(-1), fld.rate),
+                                     engine=o.engine)
             except TimeoutError:
                 return Plan(status=PlanStatus.TIMEOUT, stats=stats,
                             message=f"time limit ({budget.time_limit_s:g} s) reached while evaluating the grid")
             stats.update({**fld.stats, "fmm_time_s": stats["fmm_time_s"] + fld.stats["fmm_time_s"],
-                          "node_time_s": stats["node_time_s"] + fld.stats["node_time_s"], "narrow_band": narrow})
+                          "node_time_s": stats["node_time_s"] + fld.stats["node_time_s"],
+                          "narrow_band": stats["narrow_band"]})
             t1 = time.perf_counter()
             u_start = fld.value(problem.start)
             path, why = descend(problem, fld, o.step_fraction, deadline) if np.isfinite(u_start) else (None, "")
@@ -533,8 +593,9 @@ def _path_bound(problem: Problem, o: FastMarchingOptions, deadline: float, stats
 def warmup() -> None:
     """Compile (or load from numba's cache) what the planner runs compiled: the descent, the relaxation's
     trials and, for the band's bound, the lattice search (the runner calls this before timing)."""
-    from planners.grid import fmm_descent, lattice, path_repair
+    from planners.grid import fmm_descent, fmm_kernel, lattice, path_repair
 
+    fmm_kernel.warmup()
     fmm_descent.warmup()
     path_repair.warmup()
     lattice.warmup()

@@ -1,0 +1,521 @@
+"""The fast marching method, compiled: scikit-fmm's travel-time scheme, node for node, without its overheads.
+
+``fast_marching`` used ``skfmm.travel_time`` for the value function; on the 2 deg grids (2 M nodes)
+it took 1.3-2 s, and the masked-array passes around the call another 0.3-0.5 s. Its C++ finds a
+neighbour by recomputing the node's coordinates with a division per axis, twice per lookup, and
+builds an empty ``std::set`` per update. This kernel runs the same scheme:
+
+- **Source.** Nodes with phi = 0 are frozen at 0; a node with a neighbour across the zero level
+  set of phi is frozen at 1 / sqrt(sum over axes of 1 / d_a^2), d_a = h phi_i / (phi_i - phi_n)
+  the linear interpolation's distance (the nearer side per axis), divided by its speed.
+- **Update** of a node from its frozen axis neighbours: per axis the neighbour of smaller |T|
+  (value1) and, at order 2, the one beyond it (value2) when frozen and not above value1
+  (its sign flipped when phi changes sign between them), giving the second-order upwind term
+  (4 value1 - value2) / 3 with weight 9/4; the root (-b + sqrt(b^2 - 4ac)) / 2a of the quadratic
+  with c reduced by 1 / speed^2. A negative discriminant: at order 2, one axis is dropped at a
+  time (recursively, the first least of the roots found); if none solves, "Unreachable voxel"
+  (scikit-fmm raises it; here status ``UNREACHABLE``); at order 1, scikit-fmm 2025.6 returns
+  -b / 2a (the discriminant taken as 0; found by comparing with it, its source raises instead),
+  and so does this kernel. As in scikit-fmm, value2 is kept from the first direction when the
+  second direction's value1 is smaller but has no usable second neighbour. Both quirks are kept
+  so that scikit-fmm stays the tests' oracle value for value, and the planner's results do not move.
+- **March.** Pop the least tentative value (a 4-ary heap whose keys are *set*, not lowered: a
+  recomputed value replaces the old one), freeze it and every entry of exactly the same value,
+  then update their non-frozen axis neighbours (and, at order 2, the narrow node two steps away
+  behind a frozen one). A computed value of exactly 0 is not stored. With ``narrow`` > 0 the
+  march stops at the first popped value above it (that node stays unfrozen); with ``watch``
+  nodes, once all of them are frozen.
+
+Arithmetic is written in scikit-fmm's order of operations (``pow(x, 2)`` is the correctly
+rounded x * x), so the values agree with it to the last bit (``tests/test_fmm_kernel.py``:
+random grids and the planner's own); ties are frozen together, so the heap's tie order cannot
+change them.
+
+Layout: every array is flat in C order over a *padded* grid, two layers of masked nodes around
+it, so a neighbour and the one beyond it are index offsets, with no bounds to check and no
+coordinates to compute; phi's sign is copied to one byte per node for the march. State per node:
+phi, speed, T (8 B each), sign and flag (1 B each), the heap back pointer (4 B), and a heap entry
+(12 B). Measured on a 2.1 M-node grid, best of 5, interleaved: scikit-fmm 1.29-1.31 s, this
+kernel 0.87-0.89 s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+FAR, NARROW, FROZEN, MASK = 0, 1, 2, 3
+MAX_DOUBLE = np.finfo(np.float64).max
+EPS = np.finfo(np.float64).eps
+PAD = 2  # mask layers on every side of the padded grid: a neighbour and the one beyond it are always inside
+# return codes
+OK, NO_SOURCE, UNREACHABLE, NEGATIVE_DISC = 0, 1, 2, 3
+STATUS_TEXT = {
+    OK: "",
+    NO_SOURCE: "the zero level set of phi crosses no valid node",
+    UNREACHABLE: "Unreachable voxel",
+    NEGATIVE_DISC: "Negative discriminant in time marcher quadratic.",
+}
+_AA = 9.0 / 4.0
+_ONE_THIRD = 1.0 / 3.0
+
+
+@njit(cache=True, inline="always")
+def _sift_up(hk, hv, pos, i):
+    k, v = hk[i], hv[i]
+    while i > 0:
+        p = (i - 1) >> 2
+        if hk[p] <= k:
+            break
+        hk[i], hv[i] = hk[p], hv[p]
+        pos[hv[i]] = i
+        i = p
+    hk[i], hv[i] = k, v
+    pos[v] = i
+
+
+@njit(cache=True, inline="always")
+def _sift_down(hk, hv, pos, i, size):
+    k, v = hk[i], hv[i]
+    while True:
+        c = 4 * i + 1
+        if c >= size:
+            break
+        m = c
+        km = hk[c]
+        e = min(c + 4, size)
+        for q in range(c + 1, e):
+            if hk[q] < km:
+                m, km = q, hk[q]
+        if km >= k:
+            break
+        hk[i], hv[i] = km, hv[m]
+        pos[hv[i]] = i
+        i = m
+    hk[i], hv[i] = k, v
+    pos[v] = i
+
+
+@njit(cache=True, inline="always")
+def _set_key(hk, hv, pos, i, key, size):
+    old = hk[i]
+    if key == old:
+        return
+    hk[i] = key
+    if key < old:
+        _sift_up(hk, hv, pos, i)
+    else:
+        _sift_down(hk, hv, pos, i, size)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _solve(i, avoid, order, sg, speed, t, flag, shift, idx2):
+    """The root of node i's quadratic from its frozen neighbours on the axes not in the bit mask
+    ``avoid``; nan for a negative discriminant. (Padded grid: two mask layers, no bounds to check.)"""
+    n = shift.shape[0]
+    a = 0.0
+    b = 0.0
+    c = 0.0
+    for dim in range(n):
+        if (avoid >> dim) & 1:
+            continue
+        v1 = MAX_DOUBLE
+        v2 = MAX_DOUBLE
+        s = shift[dim]
+        for jj in range(2):
+            off = s if jj else -s
+            na = i + off
+            if flag[na] != FROZEN:
+                continue
+            if abs(t[na]) < abs(v1):
+                v1 = t[na]
+                if order == 2:
+                    na2 = na + off
+                    if flag[na2] == FROZEN and ((t[na2] <= v1 and v1 >= 0) or (t[na2] >= v1 and v1 <= 0)):
+                        v2 = t[na2]
+                        if sg[na2] * sg[na] < 0 or sg[na2] * sg[i] < 0:  # phi's signs: phi[a] * phi[b] < 0
+                            v2 = -v2
+        if v2 < MAX_DOUBLE:
+            tp = _ONE_THIRD * (4 * v1 - v2)
+            a += idx2 * _AA
+            b -= idx2 * 2 * _AA * tp
+            c += idx2 * _AA * (tp * tp)
+        elif v1 < MAX_DOUBLE:
+            a += idx2
+            b -= idx2 * 2 * v1
+            c += idx2 * (v1 * v1)
+    sp = speed[i]
+    c -= 1 / (sp * sp)
+    det = b * b - 4 * a * c
+    if det >= 0:
+        return (-b + np.sqrt(det)) / 2.0 / a
+    return np.nan
+
+
+@njit(cache=True, error_model="numpy")
+def _clamped(i, t, flag, shift, idx2):
+    """Order 1 with a negative discriminant: the root with the discriminant taken as 0, -b / 2a."""
+    a = 0.0
+    b = 0.0
+    for dim in range(shift.shape[0]):
+        v1 = MAX_DOUBLE
+        for jj in range(2):
+            na = i + (shift[dim] if jj else -shift[dim])
+            if flag[na] == FROZEN and abs(t[na]) < abs(v1):
+                v1 = t[na]
+        if v1 < MAX_DOUBLE:
+            a += idx2
+            b -= idx2 * 2 * v1
+    return (-b + 0.0) / 2.0 / a
+
+
+@njit(cache=True, error_model="numpy")
+def _redo(i, order, sg, speed, t, flag, shift, idx2):
+    """A negative discriminant. Order 1: the root with the discriminant taken as 0 (what scikit-fmm's
+    order 1 returns). Order 2: scikit-fmm's recursion (drop one axis at a time, the first least of the
+    roots; nan when every axis is dropped, an error for the march), evaluated from the full mask down,
+    not recursively (a recursive compiled function crashed when loaded from numba's cache)."""
+    if order == 1:
+        return _clamped(i, t, flag, shift, idx2)
+    n = shift.shape[0]
+    full = (1 << n) - 1
+    memo = np.empty(full + 1)
+    for mask in range(full, -1, -1):
+        r = _solve(i, mask, order, sg, speed, t, flag, shift, idx2)
+        if r == r or mask == full:  # every axis dropped: 0 / 0, nan (scikit-fmm's too)
+            memo[mask] = r
+        else:
+            first = True
+            best = np.nan
+            for ind in range(n):
+                if (mask >> ind) & 1:
+                    continue
+                r = memo[mask | (1 << ind)]
+                # std::min_element: the first of the least (a nan first stays; later nans never win)
+                if first or r < best:
+                    best = r
+                    first = False
+            memo[mask] = best
+    return memo[0]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _update(i, order, sg, speed, t, flag, shift, idx2):
+    """The tentative value of node i from its frozen neighbours (see :func:`_redo`)."""
+    v = _solve(i, 0, order, sg, speed, t, flag, shift, idx2)
+    if v == v:
+        return v
+    return _redo(i, order, sg, speed, t, flag, shift, idx2)
+
+
+@njit(cache=True, error_model="numpy")
+def _update_once(i, order, sg, speed, t, flag, shift, idx2):
+    """:func:`_update` as a call (the band's first nodes: inlined only in the march's loop, for compile time)."""
+    return _update(i, order, sg, speed, t, flag, shift, idx2)
+
+
+@njit(cache=True, inline="always")
+def _push(hk, hv, pos, size, key, v):
+    hk[size] = key
+    hv[size] = v
+    _sift_up(hk, hv, pos, size)
+    return size + 1
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats):
+    """Travel time from the zero level set of phi at the given speed; scikit-fmm's ``travel_time``.
+
+    On a *padded* grid (see :func:`padded_shape`): two layers of masked nodes around the grid on
+    every side, so that a neighbour (and the one beyond it) is an index offset, never out of bounds.
+
+    Args:
+        phi: (P,) float64, flat C order of the padded shape; its zero level set is the source.
+        speed: (P,) float64 (> 0 where not masked; a speed below machine epsilon is masked, as in scikit-fmm).
+        flag: (P,) int8 in: ``MASK`` on invalid nodes and the padding, ``FAR`` elsewhere; out: ``FROZEN``
+            where t is final.
+        shift: (n,) int64 strides of the padded shape; h: spacing (the same on every axis).
+        order: 1 or 2; narrow: stop at the first popped value above it (0: none).
+        watch: (k,) int64 nodes: once all of them that are not masked are frozen, the march stops
+            (after the tie group it is in); empty (or all masked): no such stop. Every frozen value is
+            final either way.
+        t: (P,) float64 out: the travel time, inf where not frozen.
+        stats: (3,) int64 out: frozen nodes, heap pushes, watched nodes frozen.
+
+    Returns:
+        status: ``OK`` or one of the error codes (``STATUS_TEXT``).
+    """
+    n = shift.shape[0]
+    P = phi.shape[0]
+    idx2 = 1 / h / h
+    for i in range(P):
+        if flag[i] != MASK and not (speed[i] >= EPS):
+            flag[i] = MASK
+        t[i] = MAX_DOUBLE
+    # source: zeros of phi, then nodes next to a sign change (linear interpolation's distance, per axis the nearer)
+    for i in range(P):
+        if flag[i] != MASK and phi[i] == 0.0:
+            flag[i] = FROZEN
+            t[i] = 0.0
+    frozen = 0
+    for i in range(P):
+        if flag[i] != FAR:
+            continue
+        borders = False
+        dsum = 0.0
+        for d in range(n):
+            ld = 0.0
+            for jj in range(2):
+                na = i + (shift[d] if jj else -shift[d])
+                if flag[na] == MASK:
+                    continue
+                if phi[i] * phi[na] < 0:
+                    borders = True
+                    dd = h * phi[i] / (phi[i] - phi[na])
+                    if ld == 0 or ld > dd:
+                        ld = dd
+            if ld > 0:
+                dsum += 1 / ld / ld
+        if borders:
+            t[i] = -np.sqrt(1 / dsum) if phi[i] < 0 else np.sqrt(1 / dsum)
+            flag[i] = FROZEN
+    cap = 0
+    for i in range(P):
+        if flag[i] == FROZEN:
+            t[i] = abs(t[i] / speed[i])
+            frozen += 1
+        elif flag[i] == FAR:
+            cap += 1  # every far node can be narrow at once: the heap never grows (as scikit-fmm's)
+    stats[0] = frozen
+    # the march reads phi only for its sign (the second-order term's flip): one byte per node, not eight
+    sg = np.empty(P, np.int8)
+    for i in range(P):
+        sg[i] = 1 if phi[i] > 0 else (-1 if phi[i] < 0 else 0)
+    if frozen == 0:
+        for i in range(P):
+            t[i] = np.inf
+        return NO_SOURCE
+    hk = np.empty(max(cap, 1))
+    hv = np.empty(max(cap, 1), np.int32)
+    pos = np.empty(P, np.int32)
+    size = 0
+    pushes = 0
+    status = OK
+    bad = UNREACHABLE if order == 2 else NEGATIVE_DISC
+    # the narrow band: far nodes with a frozen neighbour
+    for i in range(P):
+        if flag[i] != FAR:
+            continue
+        near = False
+        for d in range(n):
+            if flag[i + shift[d]] == FROZEN or flag[i - shift[d]] == FROZEN:
+                near = True
+        if near:
+            flag[i] = NARROW
+            v = _update_once(i, order, sg, speed, t, flag, shift, idx2)
+            if not (v < np.inf):
+                status = bad
+                break
+            t[i] = v
+            size = _push(hk, hv, pos, size, abs(v), i)
+            pushes += 1
+    n_watch = watch.shape[0]
+    seen = 0
+    wmark = np.zeros(P if n_watch > 0 else 1, np.uint8)
+    distinct = 0
+    for k in range(n_watch):
+        w = watch[k]
+        if wmark[w] == 0 and flag[w] != MASK:  # a masked node is never frozen: it cannot be waited for
+            wmark[w] = 1
+            distinct += 1
+            if flag[w] == FROZEN:
+                seen += 1
+    if n_watch > 0 and distinct == 0:
+        distinct = -1  # only masked nodes watched: no stop
+    n_watch = distinct
+    todo = np.empty(16, np.int64)
+    while size > 0 and status == OK:
+        if n_watch > 0 and seen == n_watch:
+            break
+        value = hk[0]
+        if narrow != 0 and value > narrow:
+            break
+        nt = 0
+        # pop it and every entry of exactly its value
+        while size > 0 and hk[0] == value:
+            a = hv[0]
+            size -= 1
+            if size > 0:
+                hk[0], hv[0] = hk[size], hv[size]
+                pos[hv[0]] = 0
+                _sift_down(hk, hv, pos, 0, size)
+            flag[a] = FROZEN
+            frozen += 1
+            if n_watch > 0 and wmark[a]:
+                seen += 1
+            if nt == todo.shape[0]:
+                todo2 = np.empty(2 * nt, np.int64)
+                todo2[:nt] = todo[:nt]
+                todo = todo2
+            todo[nt] = a
+            nt += 1
+        for k in range(nt):
+            addr = todo[k]
+            for d in range(n):
+                for jj in range(2):
+                    off = shift[d] if jj else -shift[d]
+                    na = addr + off
+                    fl = flag[na]
+                    if fl == FROZEN and order == 2:
+                        # the narrow node two steps away, behind a frozen one
+                        na = na + off
+                        if flag[na] != NARROW:
+                            continue
+                    elif fl != NARROW and fl != FAR:
+                        continue
+                    # one call site of the (inlined) update: the neighbour, or the node behind it
+                    v = _update(na, order, sg, speed, t, flag, shift, idx2)
+                    if not (v < np.inf):
+                        status = bad
+                        break
+                    if v != 0:
+                        t[na] = v
+                        if flag[na] == NARROW:
+                            _set_key(hk, hv, pos, pos[na], abs(v), size)
+                        else:
+                            flag[na] = NARROW
+                            size = _push(hk, hv, pos, size, abs(v), na)
+                            pushes += 1
+                if status != OK:
+                    break
+            if status != OK:
+                break
+    for i in range(P):
+        if flag[i] != FROZEN:
+            t[i] = np.inf
+    stats[0] = frozen
+    stats[1] = pushes
+    stats[2] = seen
+    return status
+
+
+@njit(cache=True, nogil=True)
+def _point_source(valid, rate, shape, q_lo, h, goal, r0, floor, phi, speed, flag):
+    """Fill the padded arrays of a point source: phi = ||q - goal|| - r0 (summed over the axes in
+    order, as numpy's broadcast sum does), speed = 1 / max(rate, floor) (1 where invalid), the flags."""
+    n = shape.shape[0]
+    pshape = np.empty(n, np.int64)
+    for d in range(n):
+        pshape[d] = shape[d] + 2 * PAD
+    pst = np.ones(n, np.int64)
+    for d in range(n - 2, -1, -1):
+        pst[d] = pst[d + 1] * pshape[d + 1]
+    N = valid.shape[0]
+    k = np.zeros(n, np.int64)  # node i's coordinates, counted up like an odometer
+    for i in range(N):
+        pi = 0
+        d2 = 0.0
+        for d in range(n):
+            x = q_lo[d] + k[d] * h - goal[d]
+            d2 += x * x
+            pi += (k[d] + PAD) * pst[d]
+        d = n - 1
+        k[d] += 1
+        while d > 0 and k[d] == shape[d]:
+            k[d] = 0
+            d -= 1
+            k[d] += 1
+        phi[pi] = np.sqrt(d2) - r0
+        if valid[i]:
+            speed[pi] = 1.0 / max(rate[i], floor)
+            flag[pi] = FAR
+        else:
+            speed[pi] = 1.0
+            flag[pi] = MASK
+
+
+def point_source_march(valid: np.ndarray, rate: np.ndarray, shape: tuple[int, ...], q_lo: np.ndarray, h: float,
+                       goal: np.ndarray, r0: float, floor: float, order: int, narrow: float = 0.0,
+                       watch: np.ndarray | None = None) -> tuple[np.ndarray, int, np.ndarray]:
+    """The travel time from the sphere ||q - goal|| = r0 on the grid q_lo + k h at speed 1 / max(rate, floor).
+
+    Args:
+        valid, rate: (N,) node validity and cost rate, flat C order of ``shape``.
+        order, narrow, watch: as :func:`travel_time` (watch: node indices of the grid, unpadded).
+
+    Returns:
+        (t (shape) float64, inf where not frozen; status; stats [frozen, pushes, watched frozen]).
+        Equal to ``skfmm.travel_time`` on the same phi and speed (``tests/test_fmm_kernel.py``).
+    """
+    shape = tuple(int(m) for m in shape)
+    pshape = padded_shape(shape)
+    P = int(np.prod(pshape, dtype=np.int64))
+    phi = np.zeros(P)
+    speed = np.ones(P)
+    flag = np.full(P, MASK, np.int8)
+    _point_source(np.ascontiguousarray(valid, np.bool_), np.ascontiguousarray(rate, np.float64),
+                  np.asarray(shape, np.int64), np.asarray(q_lo, np.float64), float(h), np.asarray(goal, np.float64),
+                  float(r0), float(floor), phi, speed, flag)
+    del valid
+    w = np.empty(0, np.int64)
+    if watch is not None and len(watch):
+        w = np.ravel_multi_index(tuple(np.asarray(c) + PAD for c in np.unravel_index(np.asarray(watch), shape)),
+                                 pshape).astype(np.int64)
+    t = np.empty(P)
+    stats = np.zeros(3, np.int64)
+    status = march(phi, speed, flag, strides(pshape), float(h), int(order), float(narrow), w, t, stats)
+    del phi, speed, flag
+    return t.reshape(pshape)[inner(shape)].copy(), int(status), stats
+
+
+def padded_shape(shape: tuple[int, ...]) -> tuple[int, ...]:
+    """The padded grid's shape: ``PAD`` more nodes on both ends of every axis."""
+    return tuple(int(m) + 2 * PAD for m in shape)
+
+
+def strides(shape: tuple[int, ...]) -> np.ndarray:
+    """(n,) int64 C-order strides (in nodes) of ``shape``."""
+    out = np.ones(len(shape), np.int64)
+    for d in range(len(shape) - 2, -1, -1):
+        out[d] = out[d + 1] * shape[d + 1]
+    return out
+
+
+def inner(shape: tuple[int, ...]) -> tuple[slice, ...]:
+    """The index of the grid inside the padded array of ``padded_shape(shape)``."""
+    return tuple(slice(PAD, PAD + int(m)) for m in shape)
+
+
+def travel_time(phi: np.ndarray, speed: np.ndarray, valid: np.ndarray, h: float, order: int = 2,
+                narrow: float = 0.0, watch: np.ndarray | None = None) -> tuple[np.ndarray, int, np.ndarray]:
+    """``skfmm.travel_time(np.ma.MaskedArray(phi, ~valid), speed, dx=h, order=order, narrow=narrow)``, compiled.
+
+    Returns (T of phi's shape, inf where not frozen or masked; status, ``STATUS_TEXT[status]`` says
+    what failed; stats [frozen, pushes, watched frozen]). ``watch``: node indices of phi's grid
+    (see :func:`march`).
+    """
+    shape = tuple(int(m) for m in phi.shape)
+    pshape = padded_shape(shape)
+    sl = inner(shape)
+    pphi = np.zeros(pshape)
+    pphi[sl] = phi
+    psp = np.ones(pshape)
+    psp[sl] = speed
+    flag = np.full(pshape, MASK, np.int8)
+    flag[sl] = np.where(np.asarray(valid, bool), FAR, MASK)
+    t = np.empty(pshape)
+    stats = np.zeros(3, np.int64)
+    w = np.empty(0, np.int64)
+    if watch is not None and len(watch):
+        w = np.ravel_multi_index(tuple(np.asarray(c) + PAD for c in np.unravel_index(np.asarray(watch), shape)),
+                                 pshape).astype(np.int64)
+    status = march(pphi.reshape(-1), psp.reshape(-1), flag.reshape(-1), strides(pshape), float(h), int(order),
+                   float(narrow), w, t.reshape(-1), stats)
+    return t[sl].copy(), int(status), stats
+
+
+def warmup() -> None:
+    """Compile (or load from numba's cache) the march, both orders."""
+    phi = np.linspace(-1.0, 1.0, 27).reshape(3, 3, 3)
+    for order in (1, 2):
+        travel_time(phi, np.ones_like(phi), np.ones(phi.shape, bool), 0.5, order, watch=np.array([0]))
