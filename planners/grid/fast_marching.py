@@ -86,14 +86,13 @@ from __future__ import annotations
 
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from planners.base import Budget, Plan, Planner, PlannerOptions, PlanStatus, register_planner
-from planners.grid.lattice import NODE_CHUNK, build_threads, check_grid_memory, lattice_shape
+from planners.grid.lattice import NODE_CHUNK, build_threads, check_grid_memory, lattice_shape, map_chunks
 from planners.grid.path_repair import relax_path, repair_path, supports_repair
 from planners.problem import Problem
 
@@ -201,9 +200,10 @@ def evaluate_nodes(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h
                    deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Validity (N,) bool and cost rate (N,) of every grid node; raises TimeoutError at the deadline.
 
-    In chunks of ``NODE_CHUNK`` nodes, on the lattice build's threads (:func:`build_threads`) for a
-    plain :class:`Problem` (the torque kernel and numpy release the GIL; each chunk writes only
-    its own slice, so the result does not depend on the threads).
+    In chunks of ``NODE_CHUNK`` nodes, on the lattice build's threads (:func:`build_threads`, the
+    process's shared pool, as the build's own node pass) for a plain :class:`Problem` (the torque
+    kernel and numpy release the GIL; each chunk writes only its own slice, so the result does not
+    depend on the threads).
     """
     N = int(np.prod(shape, dtype=np.int64))
     valid = np.zeros(N, dtype=bool)
@@ -226,19 +226,7 @@ def evaluate_nodes(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h
 
     starts = range(0, N, NODE_CHUNK)
     threads = min(build_threads(), len(starts) // 2) if own else 1
-    if threads > 1:
-        with ThreadPoolExecutor(threads) as pool:
-            futures = [pool.submit(chunk, a) for a in starts]
-            try:
-                for fu in futures:
-                    fu.result()
-            except BaseException:
-                for fu in futures:
-                    fu.cancel()
-                raise
-    else:
-        for a in starts:
-            chunk(a)
+    map_chunks(chunk, starts, threads)
     return valid, rate
 
 

@@ -34,8 +34,8 @@ change them.
 Layout: every array is flat in C order over a *padded* grid, two layers of masked nodes around
 it, so a neighbour and the one beyond it are index offsets, with no bounds to check and no
 coordinates to compute; phi's sign is copied to one byte per node for the march. State per node:
-phi, speed, T (8 B each), sign and flag (1 B each), the heap back pointer (4 B), and a heap entry
-(12 B). Measured on a 2.1 M-node grid, best of 5, interleaved: scikit-fmm 1.29-1.31 s, this
+phi, speed, T (8 B each), sign, flag and watch mark (1 B each), the heap back pointer (4 B) and
+a heap entry (12 B). Measured on a 2.1 M-node grid, best of 5, interleaved: scikit-fmm 1.29-1.31 s, this
 kernel 0.87-0.89 s.
 """
 
@@ -223,7 +223,7 @@ def _push(hk, hv, pos, size, key, v):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats):
+def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
     """Travel time from the zero level set of phi at the given speed; scikit-fmm's ``travel_time``.
 
     On a *padded* grid (see :func:`padded_shape`): two layers of masked nodes around the grid on
@@ -241,6 +241,7 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats):
             final either way.
         t: (P,) float64 out: the travel time, inf where not frozen.
         stats: (3,) int64 out: frozen nodes, heap pushes, watched nodes frozen.
+        work: the scratch arrays of :func:`scratch` (allocated by the caller).
 
     Returns:
         status: ``OK`` or one of the error codes (``STATUS_TEXT``).
@@ -248,16 +249,21 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats):
     n = shift.shape[0]
     P = phi.shape[0]
     idx2 = 1 / h / h
+    sg, hk, hv, pos, wmark = work
+    frozen = 0
+    # source, first the zeros of phi; phi's sign for the march, which reads phi only for its sign
+    # (the second-order term's flip): one byte per node, not eight
     for i in range(P):
         if flag[i] != MASK and not (speed[i] >= EPS):
             flag[i] = MASK
         t[i] = MAX_DOUBLE
-    # source: zeros of phi, then nodes next to a sign change (linear interpolation's distance, per axis the nearer)
-    for i in range(P):
         if flag[i] != MASK and phi[i] == 0.0:
             flag[i] = FROZEN
             t[i] = 0.0
-    frozen = 0
+            frozen += 1
+        sg[i] = 1 if phi[i] > 0 else (-1 if phi[i] < 0 else 0)
+    # then the nodes next to a sign change (linear interpolation's distance, per axis the nearer),
+    # their distance turned into time at once (this pass reads only phi and the masks)
     for i in range(P):
         if flag[i] != FAR:
             continue
@@ -277,27 +283,15 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats):
             if ld > 0:
                 dsum += 1 / ld / ld
         if borders:
-            t[i] = -np.sqrt(1 / dsum) if phi[i] < 0 else np.sqrt(1 / dsum)
+            dist = -np.sqrt(1 / dsum) if phi[i] < 0 else np.sqrt(1 / dsum)
+            t[i] = abs(dist / speed[i])
             flag[i] = FROZEN
-    cap = 0
-    for i in range(P):
-        if flag[i] == FROZEN:
-            t[i] = abs(t[i] / speed[i])
             frozen += 1
-        elif flag[i] == FAR:
-            cap += 1  # every far node can be narrow at once: the heap never grows (as scikit-fmm's)
     stats[0] = frozen
-    # the march reads phi only for its sign (the second-order term's flip): one byte per node, not eight
-    sg = np.empty(P, np.int8)
-    for i in range(P):
-        sg[i] = 1 if phi[i] > 0 else (-1 if phi[i] < 0 else 0)
     if frozen == 0:
         for i in range(P):
             t[i] = np.inf
         return NO_SOURCE
-    hk = np.empty(max(cap, 1))
-    hv = np.empty(max(cap, 1), np.int32)
-    pos = np.empty(P, np.int32)
     size = 0
     pushes = 0
     status = OK
@@ -321,7 +315,7 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats):
             pushes += 1
     n_watch = watch.shape[0]
     seen = 0
-    wmark = np.zeros(P if n_watch > 0 else 1, np.uint8)
+    wmark[:] = 0
     distinct = 0
     for k in range(n_watch):
         w = watch[k]
@@ -463,9 +457,15 @@ def point_source_march(valid: np.ndarray, rate: np.ndarray, shape: tuple[int, ..
                                  pshape).astype(np.int64)
     t = np.empty(P)
     stats = np.zeros(3, np.int64)
-    status = march(phi, speed, flag, strides(pshape), float(h), int(order), float(narrow), w, t, stats)
+    status = march(phi, speed, flag, strides(pshape), float(h), int(order), float(narrow), w, t, stats, scratch(P))
     del phi, speed, flag
     return t.reshape(pshape)[inner(shape)].copy(), int(status), stats
+
+
+def scratch(P: int) -> tuple[np.ndarray, ...]:
+    """The march's work arrays for P padded nodes: phi's sign, the heap (keys, nodes; every node can be
+    narrow at once, so it never grows, as scikit-fmm's), the heap back pointers, the watch marks."""
+    return (np.empty(P, np.int8), np.empty(P), np.empty(P, np.int32), np.empty(P, np.int32), np.empty(P, np.uint8))
 
 
 def padded_shape(shape: tuple[int, ...]) -> tuple[int, ...]:
@@ -510,7 +510,7 @@ def travel_time(phi: np.ndarray, speed: np.ndarray, valid: np.ndarray, h: float,
         w = np.ravel_multi_index(tuple(np.asarray(c) + PAD for c in np.unravel_index(np.asarray(watch), shape)),
                                  pshape).astype(np.int64)
     status = march(pphi.reshape(-1), psp.reshape(-1), flag.reshape(-1), strides(pshape), float(h), int(order),
-                   float(narrow), w, t.reshape(-1), stats)
+                   float(narrow), w, t.reshape(-1), stats, scratch(int(pphi.size)))
     return t[sl].copy(), int(status), stats
 
 

@@ -94,7 +94,7 @@ def build_threads() -> int:
     return cores()
 
 
-def _map_chunks(fn: Any, starts: range, threads: int) -> list:
+def map_chunks(fn: Any, starts: range, threads: int) -> list:
     """[fn(a) for a in starts], on ``threads`` threads when more than one (results in order): thread i
     takes every threads-th chunk from the i-th, on the process's shared pool (the caller's thread
     is one of them). An exception is raised once every thread has stopped."""
@@ -351,7 +351,7 @@ class Lattice:
         starts = range(0, new.size, NODE_CHUNK)
         threads = min(build_threads(), len(starts) // 2) if own_api else 1
         # chunks are independent and numpy / the torque kernel release the GIL
-        _map_chunks(chunk, starts, threads)
+        map_chunks(chunk, starts, threads)
         whole = isinstance(new, _NodeRange)
         if whole:
             # every node: a read-only view of one byte instead of N bytes of ones (16 MB at 1 deg); the
@@ -418,7 +418,7 @@ class Lattice:
         # the stock problem's compiled check releases the GIL: chunks on one thread per core, bits set
         # here in chunk order (each edge's verdict is its own, so the bits equal a serial build's)
         threads = min(build_threads(), len(starts)) if (own_api and self.motion_check is None) else 1
-        verdicts = _map_chunks(dense, starts, threads)
+        verdicts = map_chunks(dense, starts, threads)
         for a, ok in zip(starts, verdicts, strict=True):
             v, d = vs[a:a + PAIR_CHUNK], ds[a:a + PAIR_CHUNK]
             _set_bits(self.edge_bits, v[ok], d[ok], self.dir_offset, D)
@@ -613,7 +613,7 @@ def certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> i
         return int(_safe_pair_bits(safe_u8, shape, lat.steps, lat.dir_offset, fwd, lat.edge_bits, a,
                                    min(a + PAIR_NODES, N)))
 
-    return sum(_map_chunks(chunk, starts, min(build_threads(), len(starts))))
+    return sum(map_chunks(chunk, starts, min(build_threads(), len(starts))))
 
 
 @njit(cache=True, inline="always")
