@@ -133,6 +133,16 @@ def test_the_planners_grid_gives_scikit_fmms_values_with_either_engine(scenario)
     assert stop.stats["narrow_band"] >= stop.value(p.start)
 
 
+@pytest.mark.parametrize(("scenario", "res"), [("two-link", 3), ("heavy-lift", 5), ("shelf", 5)])
+def test_the_early_stop_freezes_part_of_the_grid_and_needs_no_rerun(scenario, res):
+    p = load_scenario(scenario)
+    plan = get_planner("fast_marching", resolution_deg=res).plan(p)
+    full = get_planner("fast_marching", resolution_deg=res, narrow_band=False).plan(p)
+    assert plan.status is PlanStatus.EXACT and "narrow_band_rerun" not in plan.stats
+    assert plan.stats["frozen_nodes"] < 0.95 * full.stats["frozen_nodes"]
+    assert plan.stats["u_start"] == full.stats["u_start"] and np.array_equal(plan.waypoints, full.waypoints)
+
+
 def test_the_planner_gives_the_same_path_with_either_engine():
     p = load_scenario("heavy-lift")
     a = get_planner("fast_marching", resolution_deg=5).plan(p)

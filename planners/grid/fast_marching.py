@@ -27,9 +27,10 @@ clearances once per node), in chunks on the lattice build's threads (:func:`eval
 
 Early stop. Fast marching freezes nodes in increasing order of u and never changes a frozen
 value, and the path needs u only below about u(start). The compiled march stops as soon as the
-start's cell corners and the nodes one beyond them (4^n nodes, ``WATCH_CELLS``) are frozen: the
-values the descent's first steps read, every frozen one the unbounded run's (thesis-lift at 2 deg:
-71 % of the grid frozen). With scikit-fmm, on grids of at least ``BAND_MIN_NODES`` nodes
+start's cell corners and the nodes up to two beyond them (6^n nodes, ``WATCH_CELLS``) are frozen:
+the values the descent's first steps read, every frozen one the unbounded run's (thesis-lift at
+2 deg: 71 % of the grid frozen; with one node beyond, two-link's descent read unfrozen nodes at
+2, 3 and 5 deg and every plan ran twice). With scikit-fmm, on grids of at least ``BAND_MIN_NODES`` nodes
 the planner first finds a cheap valid path (``dijkstra`` at ``BOUND_COARSENING`` x the
 spacing; its exact cost U is at least the optimum, and u(start) lies a few per cent above the
 optimum) and stops scikit-fmm's front once it passes B = ``BAND_FACTOR`` x U plus
@@ -100,7 +101,7 @@ BAND_FACTOR = 1.05  # narrow band = this x the cost of a valid coarse path (see 
 BAND_START_CELLS = 4.0  # ... + this x sqrt(n) h c(start): the start's neighbourhood the descent reads
 BAND_MIN_NODES = 200_000
 ENGINES = ("compiled", "scikit-fmm")  # the march: planners.grid.fmm_kernel, or skfmm.travel_time itself
-WATCH_CELLS = 1  # the compiled early stop waits for the start's cell corners and this many nodes beyond, per axis
+WATCH_CELLS = 2  # the compiled early stop waits for the start's cell corners and this many nodes beyond, per axis
 BOUND_COARSENING = 5  # the bound's lattice spacing / the grid's
 RELAX_STEP = 0.125  # relax_path's largest move, in grid spacings
 RATE_FLOOR = 1e-6  # relative to max c: speed = 1 / max(c, RATE_FLOOR * max c)
@@ -254,7 +255,7 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     without the band).
 
     ``stop_at_start`` (compiled engine): the front stops as soon as the valid nodes of the box of
-    the start's cell corners and ``WATCH_CELLS`` nodes beyond them (4^n nodes: what the descent's
+    the start's cell corners and ``WATCH_CELLS`` nodes beyond them (6^n nodes: what the descent's
     first steps read) are frozen; as with ``narrow``, every frozen value is the unbounded run's.
     ``stats["narrow_band"]`` is then the last frozen value.
 
