@@ -90,11 +90,13 @@ def test_the_kernel_equals_scikit_fmm_with_a_narrow_band():
 
 def test_the_early_stop_freezes_the_watched_nodes_and_changes_no_frozen_value():
     rng = np.random.default_rng(3)
+    checked = 0
     for trial in range(30):
         phi, speed, valid, h = _random_case(rng, 2 * trial)  # smooth speeds
         full, status, _ = fk.travel_time(phi, speed, valid, h, 2)
         if status != fk.OK:
             continue
+        checked += 1
         reached = np.flatnonzero(np.isfinite(full))
         watch = rng.choice(reached, size=min(5, len(reached)), replace=False)
         t, status, st = fk.travel_time(phi, speed, valid, h, 2, watch=watch)
@@ -104,13 +106,13 @@ def test_the_early_stop_freezes_the_watched_nodes_and_changes_no_frozen_value():
         assert np.array_equal(t[fin], full[fin])  # ... and every frozen value is the unbounded run's
         # it stopped at the last watched node's tie group: nothing frozen lies above the watched maximum
         assert t[fin].max() <= full.reshape(-1)[watch].max()
+    assert checked >= 10
     # a watch of masked nodes only never stops the march
     phi, speed, valid, h = _random_case(np.random.default_rng(1), 0)
-    masked = np.flatnonzero(~valid)
-    if masked.size:
-        t, status, _ = fk.travel_time(phi, speed, valid, h, 2, watch=masked[:3])
-        full, _, _ = fk.travel_time(phi, speed, valid, h, 2)
-        assert np.array_equal(np.isfinite(t), np.isfinite(full))
+    valid.reshape(-1)[:3] = False
+    t, status, st = fk.travel_time(phi, speed, valid, h, 2, watch=np.arange(3))
+    full, _, fst = fk.travel_time(phi, speed, valid, h, 2)
+    assert status == fk.OK and st[0] == fst[0] and np.array_equal(np.isfinite(t), np.isfinite(full))
 
 
 @pytest.mark.parametrize("scenario", ["two-link", "thesis-lift", "shelf"])

@@ -60,9 +60,12 @@ _AA = 9.0 / 4.0
 _ONE_THIRD = 1.0 / 3.0
 
 
+# The heap: 4-ary like the search kernel's, but ordered by key alone. The search kernel's sift orders
+# by (key, node) for reproducible ties; the march freezes a tie group together, so it needs no tie
+# order, and reusing that sift cost 25-30 % of the march (2.1 M nodes, interleaved, best of 5).
 @njit(cache=True, inline="always")
-def _sift_up(hk, hv, pos, i):
-    k, v = hk[i], hv[i]
+def _sift_up(hk, hv, pos, i, k, v):
+    """Move the hole at i up until key k (node v) fits, then place it there."""
     while i > 0:
         p = (i - 1) >> 2
         if hk[p] <= k:
@@ -75,8 +78,8 @@ def _sift_up(hk, hv, pos, i):
 
 
 @njit(cache=True, inline="always")
-def _sift_down(hk, hv, pos, i, size):
-    k, v = hk[i], hv[i]
+def _sift_down(hk, hv, pos, i, size, k, v):
+    """Move the hole at i down until key k (node v) fits, then place it there."""
     while True:
         c = 4 * i + 1
         if c >= size:
@@ -98,20 +101,19 @@ def _sift_down(hk, hv, pos, i, size):
 
 @njit(cache=True, inline="always")
 def _set_key(hk, hv, pos, i, key, size):
+    """Set entry i's key (up or down: scikit-fmm's heap replaces a recomputed value)."""
     old = hk[i]
-    if key == old:
-        return
-    hk[i] = key
     if key < old:
-        _sift_up(hk, hv, pos, i)
-    else:
-        _sift_down(hk, hv, pos, i, size)
+        _sift_up(hk, hv, pos, i, key, hv[i])
+    elif key > old:
+        _sift_down(hk, hv, pos, i, size, key, hv[i])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _solve(i, avoid, order, sg, speed, t, flag, shift, idx2):
     """The root of node i's quadratic from its frozen neighbours on the axes not in the bit mask
-    ``avoid``; nan for a negative discriminant. (Padded grid: two mask layers, no bounds to check.)"""
+    ``avoid``; for a negative discriminant, -b / 2a at order 1 and nan at order 2. (Padded grid:
+    two mask layers, no bounds to check.)"""
     n = shift.shape[0]
     a = 0.0
     b = 0.0
@@ -149,34 +151,17 @@ def _solve(i, avoid, order, sg, speed, t, flag, shift, idx2):
     det = b * b - 4 * a * c
     if det >= 0:
         return (-b + np.sqrt(det)) / 2.0 / a
+    if order == 1:
+        return (-b + 0.0) / 2.0 / a  # what scikit-fmm's order 1 returns: the discriminant taken as 0
     return np.nan
 
 
 @njit(cache=True, error_model="numpy")
-def _clamped(i, t, flag, shift, idx2):
-    """Order 1 with a negative discriminant: the root with the discriminant taken as 0, -b / 2a."""
-    a = 0.0
-    b = 0.0
-    for dim in range(shift.shape[0]):
-        v1 = MAX_DOUBLE
-        for jj in range(2):
-            na = i + (shift[dim] if jj else -shift[dim])
-            if flag[na] == FROZEN and abs(t[na]) < abs(v1):
-                v1 = t[na]
-        if v1 < MAX_DOUBLE:
-            a += idx2
-            b -= idx2 * 2 * v1
-    return (-b + 0.0) / 2.0 / a
-
-
-@njit(cache=True, error_model="numpy")
 def _redo(i, order, sg, speed, t, flag, shift, idx2):
-    """A negative discriminant. Order 1: the root with the discriminant taken as 0 (what scikit-fmm's
-    order 1 returns). Order 2: scikit-fmm's recursion (drop one axis at a time, the first least of the
-    roots; nan when every axis is dropped, an error for the march), evaluated from the full mask down,
-    not recursively (a recursive compiled function crashed when loaded from numba's cache)."""
-    if order == 1:
-        return _clamped(i, t, flag, shift, idx2)
+    """Order 2, a negative discriminant: scikit-fmm's recursion (drop one axis at a time, the first
+    least of the roots; nan when every axis is dropped, an error for the march), evaluated from the
+    full mask down, not recursively (a recursive compiled function crashed when loaded from numba's
+    cache)."""
     n = shift.shape[0]
     full = (1 << n) - 1
     memo = np.empty(full + 1)
@@ -203,7 +188,7 @@ def _redo(i, order, sg, speed, t, flag, shift, idx2):
 def _update(i, order, sg, speed, t, flag, shift, idx2):
     """The tentative value of node i from its frozen neighbours (see :func:`_redo`)."""
     v = _solve(i, 0, order, sg, speed, t, flag, shift, idx2)
-    if v == v:
+    if v == v or order == 1:
         return v
     return _redo(i, order, sg, speed, t, flag, shift, idx2)
 
@@ -216,9 +201,7 @@ def _update_once(i, order, sg, speed, t, flag, shift, idx2):
 
 @njit(cache=True, inline="always")
 def _push(hk, hv, pos, size, key, v):
-    hk[size] = key
-    hv[size] = v
-    _sift_up(hk, hv, pos, size)
+    _sift_up(hk, hv, pos, size, key, v)
     return size + 1
 
 
@@ -340,9 +323,7 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
             a = hv[0]
             size -= 1
             if size > 0:
-                hk[0], hv[0] = hk[size], hv[size]
-                pos[hv[0]] = 0
-                _sift_down(hk, hv, pos, 0, size)
+                _sift_down(hk, hv, pos, 0, size, hk[size], hv[size])
             flag[a] = FROZEN
             frozen += 1
             if n_watch > 0 and wmark[a]:
@@ -450,11 +431,7 @@ def point_source_march(valid: np.ndarray, rate: np.ndarray, shape: tuple[int, ..
     _point_source(np.ascontiguousarray(valid, np.bool_), np.ascontiguousarray(rate, np.float64),
                   np.asarray(shape, np.int64), np.asarray(q_lo, np.float64), float(h), np.asarray(goal, np.float64),
                   float(r0), float(floor), phi, speed, flag)
-    del valid
-    w = np.empty(0, np.int64)
-    if watch is not None and len(watch):
-        w = np.ravel_multi_index(tuple(np.asarray(c) + PAD for c in np.unravel_index(np.asarray(watch), shape)),
-                                 pshape).astype(np.int64)
+    w = _padded_nodes(watch, shape)
     t = np.empty(P)
     stats = np.zeros(3, np.int64)
     status = march(phi, speed, flag, strides(pshape), float(h), int(order), float(narrow), w, t, stats, scratch(P))
@@ -486,6 +463,14 @@ def inner(shape: tuple[int, ...]) -> tuple[slice, ...]:
     return tuple(slice(PAD, PAD + int(m)) for m in shape)
 
 
+def _padded_nodes(nodes: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
+    """(k,) int64 indices in the padded grid of the given node indices of the grid of ``shape``."""
+    if nodes is None or not len(nodes):
+        return np.empty(0, np.int64)
+    coords = np.unravel_index(np.asarray(nodes), shape)
+    return np.ravel_multi_index(tuple(np.asarray(c) + PAD for c in coords), padded_shape(shape)).astype(np.int64)
+
+
 def travel_time(phi: np.ndarray, speed: np.ndarray, valid: np.ndarray, h: float, order: int = 2,
                 narrow: float = 0.0, watch: np.ndarray | None = None) -> tuple[np.ndarray, int, np.ndarray]:
     """``skfmm.travel_time(np.ma.MaskedArray(phi, ~valid), speed, dx=h, order=order, narrow=narrow)``, compiled.
@@ -505,10 +490,7 @@ def travel_time(phi: np.ndarray, speed: np.ndarray, valid: np.ndarray, h: float,
     flag[sl] = np.where(np.asarray(valid, bool), FAR, MASK)
     t = np.empty(pshape)
     stats = np.zeros(3, np.int64)
-    w = np.empty(0, np.int64)
-    if watch is not None and len(watch):
-        w = np.ravel_multi_index(tuple(np.asarray(c) + PAD for c in np.unravel_index(np.asarray(watch), shape)),
-                                 pshape).astype(np.int64)
+    w = _padded_nodes(watch, shape)
     status = march(pphi.reshape(-1), psp.reshape(-1), flag.reshape(-1), strides(pshape), float(h), int(order),
                    float(narrow), w, t.reshape(-1), stats, scratch(int(pphi.size)))
     return t[sl].copy(), int(status), stats
