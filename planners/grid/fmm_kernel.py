@@ -33,10 +33,17 @@ change them.
 
 Layout: every array is flat in C order over a *padded* grid, two layers of masked nodes around
 it, so a neighbour and the one beyond it are index offsets, with no bounds to check and no
-coordinates to compute; phi's sign is copied to one byte per node for the march. State per node:
-phi, speed, T (8 B each), sign, flag and watch mark (1 B each), the heap back pointer (4 B) and
-a heap entry (12 B). Measured on a 2.1 M-node grid, best of 5, interleaved: scikit-fmm 1.29-1.31 s, this
-kernel 0.87-0.89 s.
+coordinates to compute. State per node: phi, speed (1 / speed^2 once the source is frozen), T
+(8 B each), one flag byte (state, phi's sign, watched), the heap back pointer (4 B) and a heap
+entry (12 B). The march is bound by instructions and registers more than by memory (per frozen
+node about the same time at 6 deg, 70 k nodes, as at 2 deg, 1.5 M). What paid, measured one at
+a time, then together (thesis-lift, heavy-lift, shelf at 2 deg, 1.1-1.5 M frozen nodes,
+interleaved, best of 7: 0.78-1.03 s -> 0.54-0.59 s, 1.4-1.7x): 1 / speed^2 once per node, the
+sign and watch mark in the flag byte (one line per neighbour, not three), the tie group's buffer
+allocated once, unsigned indices (no wraparound), no unused arguments in the inlined update
+(fewer spilled registers). What did not: a bottom-up or branchless heap pop (5-15 % slower), the
+strides as a tuple (slower), software prefetch of the neighbours (2-7 %, not worth an LLVM
+intrinsic). scikit-fmm on the same grid: 1.29-1.31 s.
 """
 
 from __future__ import annotations
@@ -45,6 +52,12 @@ import numpy as np
 from numba import njit
 
 FAR, NARROW, FROZEN, MASK = 0, 1, 2, 3
+# One byte per node: the state above in bits 0-1, phi's sign in bits 2-3 (the march reads phi only
+# for its sign, in the second-order term's flip), bit 4 a watched node; one line of memory, not three.
+STATE, PHI_POS, PHI_NEG, SIGNS, WATCHED = 3, 4, 8, 12, 16
+# Indices are cast to unsigned for array access: every index is >= 0 on the padded grid, and numba
+# then leaves out its negative-index wraparound (measured: the march 10 % faster).
+U = np.uint64
 MAX_DOUBLE = np.finfo(np.float64).max
 EPS = np.finfo(np.float64).eps
 PAD = 2  # mask layers on every side of the padded grid: a neighbour and the one beyond it are always inside
@@ -68,13 +81,13 @@ def _sift_up(hk, hv, pos, i, k, v):
     """Move the hole at i up until key k (node v) fits, then place it there."""
     while i > 0:
         p = (i - 1) >> 2
-        if hk[p] <= k:
+        if hk[U(p)] <= k:
             break
-        hk[i], hv[i] = hk[p], hv[p]
-        pos[hv[i]] = i
+        hk[U(i)], hv[U(i)] = hk[U(p)], hv[U(p)]
+        pos[U(hv[U(i)])] = i
         i = p
-    hk[i], hv[i] = k, v
-    pos[v] = i
+    hk[U(i)], hv[U(i)] = k, v
+    pos[U(v)] = i
 
 
 @njit(cache=True, inline="always")
@@ -85,32 +98,32 @@ def _sift_down(hk, hv, pos, i, size, k, v):
         if c >= size:
             break
         m = c
-        km = hk[c]
+        km = hk[U(c)]
         e = min(c + 4, size)
         for q in range(c + 1, e):
-            if hk[q] < km:
-                m, km = q, hk[q]
+            if hk[U(q)] < km:
+                m, km = q, hk[U(q)]
         if km >= k:
             break
-        hk[i], hv[i] = km, hv[m]
-        pos[hv[i]] = i
+        hk[U(i)], hv[U(i)] = km, hv[U(m)]
+        pos[U(hv[U(i)])] = i
         i = m
-    hk[i], hv[i] = k, v
-    pos[v] = i
+    hk[U(i)], hv[U(i)] = k, v
+    pos[U(v)] = i
 
 
 @njit(cache=True, inline="always")
 def _set_key(hk, hv, pos, i, key, size):
     """Set entry i's key (up or down: scikit-fmm's heap replaces a recomputed value)."""
-    old = hk[i]
+    old = hk[U(i)]
     if key < old:
-        _sift_up(hk, hv, pos, i, key, hv[i])
+        _sift_up(hk, hv, pos, i, key, hv[U(i)])
     elif key > old:
-        _sift_down(hk, hv, pos, i, size, key, hv[i])
+        _sift_down(hk, hv, pos, i, size, key, hv[U(i)])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _solve(i, avoid, order, sg, speed, t, flag, shift, idx2):
+def _solve(i, avoid, order, speed, t, flag, shift, idx2):
     """The root of node i's quadratic from its frozen neighbours on the axes not in the bit mask
     ``avoid``; for a negative discriminant, -b / 2a at order 1 and nan at order 2. (Padded grid:
     two mask layers, no bounds to check.)"""
@@ -127,15 +140,17 @@ def _solve(i, avoid, order, sg, speed, t, flag, shift, idx2):
         for jj in range(2):
             off = s if jj else -s
             na = i + off
-            if flag[na] != FROZEN:
+            fa = flag[U(na)]
+            if fa & STATE != FROZEN:
                 continue
-            if abs(t[na]) < abs(v1):
-                v1 = t[na]
+            if abs(t[U(na)]) < abs(v1):
+                v1 = t[U(na)]
                 if order == 2:
                     na2 = na + off
-                    if flag[na2] == FROZEN and ((t[na2] <= v1 and v1 >= 0) or (t[na2] >= v1 and v1 <= 0)):
-                        v2 = t[na2]
-                        if sg[na2] * sg[na] < 0 or sg[na2] * sg[i] < 0:  # phi's signs: phi[a] * phi[b] < 0
+                    f2 = flag[U(na2)]
+                    if f2 & STATE == FROZEN and ((t[U(na2)] <= v1 and v1 >= 0) or (t[U(na2)] >= v1 and v1 <= 0)):
+                        v2 = t[U(na2)]
+                        if (f2 ^ fa) & SIGNS == SIGNS or (f2 ^ flag[U(i)]) & SIGNS == SIGNS:  # phi's signs opposite
                             v2 = -v2
         if v2 < MAX_DOUBLE:
             tp = _ONE_THIRD * (4 * v1 - v2)
@@ -146,8 +161,7 @@ def _solve(i, avoid, order, sg, speed, t, flag, shift, idx2):
             a += idx2
             b -= idx2 * 2 * v1
             c += idx2 * (v1 * v1)
-    sp = speed[i]
-    c -= 1 / (sp * sp)
+    c -= speed[U(i)]  # 1 / speed^2, precomputed by the march
     det = b * b - 4 * a * c
     if det >= 0:
         return (-b + np.sqrt(det)) / 2.0 / a
@@ -157,7 +171,7 @@ def _solve(i, avoid, order, sg, speed, t, flag, shift, idx2):
 
 
 @njit(cache=True, error_model="numpy")
-def _redo(i, order, sg, speed, t, flag, shift, idx2):
+def _redo(i, order, speed, t, flag, shift, idx2):
     """Order 2, a negative discriminant: scikit-fmm's recursion (drop one axis at a time, the first
     least of the roots; nan when every axis is dropped, an error for the march), evaluated from the
     full mask down, not recursively (a recursive compiled function crashed when loaded from numba's
@@ -166,7 +180,7 @@ def _redo(i, order, sg, speed, t, flag, shift, idx2):
     full = (1 << n) - 1
     memo = np.empty(full + 1)
     for mask in range(full, -1, -1):
-        r = _solve(i, mask, order, sg, speed, t, flag, shift, idx2)
+        r = _solve(i, mask, order, speed, t, flag, shift, idx2)
         if r == r or mask == full:  # every axis dropped: 0 / 0, nan (scikit-fmm's too)
             memo[mask] = r
         else:
@@ -185,18 +199,18 @@ def _redo(i, order, sg, speed, t, flag, shift, idx2):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _update(i, order, sg, speed, t, flag, shift, idx2):
+def _update(i, order, speed, t, flag, shift, idx2):
     """The tentative value of node i from its frozen neighbours (see :func:`_redo`)."""
-    v = _solve(i, 0, order, sg, speed, t, flag, shift, idx2)
+    v = _solve(i, 0, order, speed, t, flag, shift, idx2)
     if v == v or order == 1:
         return v
-    return _redo(i, order, sg, speed, t, flag, shift, idx2)
+    return _redo(i, order, speed, t, flag, shift, idx2)
 
 
 @njit(cache=True, error_model="numpy")
-def _update_once(i, order, sg, speed, t, flag, shift, idx2):
+def _update_once(i, order, speed, t, flag, shift, idx2):
     """:func:`_update` as a call (the band's first nodes: inlined only in the march's loop, for compile time)."""
-    return _update(i, order, sg, speed, t, flag, shift, idx2)
+    return _update(i, order, speed, t, flag, shift, idx2)
 
 
 @njit(cache=True, inline="always")
@@ -214,7 +228,8 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
 
     Args:
         phi: (P,) float64, flat C order of the padded shape; its zero level set is the source.
-        speed: (P,) float64 (> 0 where not masked; a speed below machine epsilon is masked, as in scikit-fmm).
+        speed: (P,) float64 (> 0 where not masked; a speed below machine epsilon is masked, as in scikit-fmm);
+            overwritten with 1 / speed^2.
         flag: (P,) int8 in: ``MASK`` on invalid nodes and the padding, ``FAR`` elsewhere; out: ``FROZEN``
             where t is final.
         shift: (n,) int64 strides of the padded shape; h: spacing (the same on every axis).
@@ -232,23 +247,23 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
     n = shift.shape[0]
     P = phi.shape[0]
     idx2 = 1 / h / h
-    sg, hk, hv, pos, wmark = work
+    hk, hv, pos = work
     frozen = 0
-    # source, first the zeros of phi; phi's sign for the march, which reads phi only for its sign
-    # (the second-order term's flip): one byte per node, not eight
+    # source, first the zeros of phi; phi's sign into the flag byte
     for i in range(P):
-        if flag[i] != MASK and not (speed[i] >= EPS):
-            flag[i] = MASK
-        t[i] = MAX_DOUBLE
-        if flag[i] != MASK and phi[i] == 0.0:
-            flag[i] = FROZEN
-            t[i] = 0.0
+        f = flag[U(i)]
+        if f != MASK and not (speed[U(i)] >= EPS):
+            f = MASK
+        t[U(i)] = MAX_DOUBLE
+        if f != MASK and phi[U(i)] == 0.0:
+            f = FROZEN
+            t[U(i)] = 0.0
             frozen += 1
-        sg[i] = 1 if phi[i] > 0 else (-1 if phi[i] < 0 else 0)
+        flag[U(i)] = f | (PHI_POS if phi[U(i)] > 0 else (PHI_NEG if phi[U(i)] < 0 else 0))
     # then the nodes next to a sign change (linear interpolation's distance, per axis the nearer),
     # their distance turned into time at once (this pass reads only phi and the masks)
     for i in range(P):
-        if flag[i] != FAR:
+        if flag[U(i)] & STATE != FAR:
             continue
         borders = False
         dsum = 0.0
@@ -256,61 +271,65 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
             ld = 0.0
             for jj in range(2):
                 na = i + (shift[d] if jj else -shift[d])
-                if flag[na] == MASK:
+                if flag[U(na)] & STATE == MASK:
                     continue
-                if phi[i] * phi[na] < 0:
+                if phi[U(i)] * phi[U(na)] < 0:
                     borders = True
-                    dd = h * phi[i] / (phi[i] - phi[na])
+                    dd = h * phi[U(i)] / (phi[U(i)] - phi[U(na)])
                     if ld == 0 or ld > dd:
                         ld = dd
             if ld > 0:
                 dsum += 1 / ld / ld
         if borders:
-            dist = -np.sqrt(1 / dsum) if phi[i] < 0 else np.sqrt(1 / dsum)
-            t[i] = abs(dist / speed[i])
-            flag[i] = FROZEN
+            dist = -np.sqrt(1 / dsum) if phi[U(i)] < 0 else np.sqrt(1 / dsum)
+            t[U(i)] = abs(dist / speed[U(i)])
+            flag[U(i)] += FROZEN - FAR
             frozen += 1
     stats[0] = frozen
     if frozen == 0:
         for i in range(P):
-            t[i] = np.inf
+            t[U(i)] = np.inf
+            flag[U(i)] &= STATE
         return NO_SOURCE
+    for i in range(P):  # the update reads 1 / speed^2: computed once per node, not once per update
+        sp = speed[U(i)]
+        speed[U(i)] = 1 / (sp * sp)
     size = 0
     pushes = 0
     status = OK
     bad = UNREACHABLE if order == 2 else NEGATIVE_DISC
     # the narrow band: far nodes with a frozen neighbour
     for i in range(P):
-        if flag[i] != FAR:
+        if flag[U(i)] & STATE != FAR:
             continue
         near = False
         for d in range(n):
-            if flag[i + shift[d]] == FROZEN or flag[i - shift[d]] == FROZEN:
+            if flag[U(i + shift[d])] & STATE == FROZEN or flag[U(i - shift[d])] & STATE == FROZEN:
                 near = True
         if near:
-            flag[i] = NARROW
-            v = _update_once(i, order, sg, speed, t, flag, shift, idx2)
+            flag[U(i)] += NARROW - FAR
+            v = _update_once(i, order, speed, t, flag, shift, idx2)
             if not (v < np.inf):
                 status = bad
                 break
-            t[i] = v
+            t[U(i)] = v
             size = _push(hk, hv, pos, size, abs(v), i)
             pushes += 1
     n_watch = watch.shape[0]
     seen = 0
-    wmark[:] = 0
     distinct = 0
     for k in range(n_watch):
         w = watch[k]
-        if wmark[w] == 0 and flag[w] != MASK:  # a masked node is never frozen: it cannot be waited for
-            wmark[w] = 1
+        # a masked node is never frozen: it cannot be waited for
+        if flag[U(w)] & WATCHED == 0 and flag[U(w)] & STATE != MASK:
+            flag[U(w)] |= WATCHED
             distinct += 1
-            if flag[w] == FROZEN:
+            if flag[U(w)] & STATE == FROZEN:
                 seen += 1
     if n_watch > 0 and distinct == 0:
         distinct = -1  # only masked nodes watched: no stop
     n_watch = distinct
-    todo = np.empty(16, np.int64)
+    todo = np.empty(P, np.int64)
     while size > 0 and status == OK:
         if n_watch > 0 and seen == n_watch:
             break
@@ -323,42 +342,38 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
             a = hv[0]
             size -= 1
             if size > 0:
-                _sift_down(hk, hv, pos, 0, size, hk[size], hv[size])
-            flag[a] = FROZEN
+                _sift_down(hk, hv, pos, 0, size, hk[U(size)], hv[U(size)])
+            flag[U(a)] += FROZEN - NARROW
             frozen += 1
-            if n_watch > 0 and wmark[a]:
+            if flag[U(a)] & WATCHED:
                 seen += 1
-            if nt == todo.shape[0]:
-                todo2 = np.empty(2 * nt, np.int64)
-                todo2[:nt] = todo[:nt]
-                todo = todo2
-            todo[nt] = a
+            todo[U(nt)] = a
             nt += 1
         for k in range(nt):
-            addr = todo[k]
+            addr = todo[U(k)]
             for d in range(n):
                 for jj in range(2):
                     off = shift[d] if jj else -shift[d]
                     na = addr + off
-                    fl = flag[na]
+                    fl = flag[U(na)] & STATE
                     if fl == FROZEN and order == 2:
                         # the narrow node two steps away, behind a frozen one
                         na = na + off
-                        if flag[na] != NARROW:
+                        if flag[U(na)] & STATE != NARROW:
                             continue
                     elif fl != NARROW and fl != FAR:
                         continue
                     # one call site of the (inlined) update: the neighbour, or the node behind it
-                    v = _update(na, order, sg, speed, t, flag, shift, idx2)
+                    v = _update(na, order, speed, t, flag, shift, idx2)
                     if not (v < np.inf):
                         status = bad
                         break
                     if v != 0:
-                        t[na] = v
-                        if flag[na] == NARROW:
-                            _set_key(hk, hv, pos, pos[na], abs(v), size)
+                        t[U(na)] = v
+                        if fl == NARROW or fl == FROZEN:
+                            _set_key(hk, hv, pos, pos[U(na)], abs(v), size)
                         else:
-                            flag[na] = NARROW
+                            flag[U(na)] += NARROW - FAR
                             size = _push(hk, hv, pos, size, abs(v), na)
                             pushes += 1
                 if status != OK:
@@ -366,8 +381,10 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
             if status != OK:
                 break
     for i in range(P):
-        if flag[i] != FROZEN:
-            t[i] = np.inf
+        f = flag[U(i)] & STATE
+        flag[U(i)] = f
+        if f != FROZEN:
+            t[U(i)] = np.inf
     stats[0] = frozen
     stats[1] = pushes
     stats[2] = seen
@@ -440,9 +457,9 @@ def point_source_march(valid: np.ndarray, rate: np.ndarray, shape: tuple[int, ..
 
 
 def scratch(P: int) -> tuple[np.ndarray, ...]:
-    """The march's work arrays for P padded nodes: phi's sign, the heap (keys, nodes; every node can be
-    narrow at once, so it never grows, as scikit-fmm's), the heap back pointers, the watch marks."""
-    return (np.empty(P, np.int8), np.empty(P), np.empty(P, np.int32), np.empty(P, np.int32), np.empty(P, np.uint8))
+    """The march's work arrays for P padded nodes: the heap (keys, nodes; every node can be narrow at
+    once, so it never grows, as scikit-fmm's) and the heap back pointers."""
+    return (np.empty(P), np.empty(P, np.int32), np.empty(P, np.int32))
 
 
 def padded_shape(shape: tuple[int, ...]) -> tuple[int, ...]:
