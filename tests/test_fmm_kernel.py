@@ -51,8 +51,10 @@ def _random_case(rng, trial):
 def test_the_kernel_equals_scikit_fmm_bit_for_bit_on_random_grids():
     rng = np.random.default_rng(20261216)
     compared = errors = 0
+    dims = set()
     for trial in range(120):
         phi, speed, valid, h = _random_case(rng, trial)
+        dims.add(phi.ndim)
         for order in (1, 2):
             ref = _oracle(phi, speed, valid, h, order)
             t, status, _ = fk.travel_time(phi, speed, valid, h, order)
@@ -67,6 +69,7 @@ def test_the_kernel_equals_scikit_fmm_bit_for_bit_on_random_grids():
             assert np.array_equal(t[np.isfinite(t)], ref[np.isfinite(ref)])  # the same floats
             compared += 1
     assert compared >= 150 and errors < 60
+    assert dims == {1, 2, 3}  # the march's two update paths: 3-D inlined, any other dimension a call
 
 
 def test_the_kernel_equals_scikit_fmm_with_a_narrow_band():

@@ -38,11 +38,14 @@ coordinates to compute. State per node: phi, speed (1 / speed^2 once the source 
 entry (12 B). The march is bound by instructions and registers more than by memory (per frozen
 node about the same time at 6 deg, 70 k nodes, as at 2 deg, 1.5 M). What paid, measured one at
 a time, then together (thesis-lift, heavy-lift, shelf at 2 deg, 1.1-1.5 M frozen nodes,
-interleaved, best of 7: 0.78-1.03 s -> 0.54-0.59 s, 1.4-1.7x): 1 / speed^2 once per node, the
-sign and watch mark in the flag byte (one line per neighbour, not three), the tie group's buffer
-allocated once, unsigned indices (no wraparound), no unused arguments in the inlined update
-(fewer spilled registers). What did not: a bottom-up or branchless heap pop (5-15 % slower), the
-strides as a tuple (slower), software prefetch of the neighbours (2-7 %, not worth an LLVM
+interleaved, best of 7: 2.1-2.5x, e.g. heavy-lift 0.92 s -> 0.37 s): a hot loop small enough for
+the registers, which was most of it: the 3-D update inlined with the strides in registers, any
+other dimension's update a call (inlining both: 0.56 s, this: 0.35 s), no unused arguments;
+1 / speed^2 once per node; the sign and watch mark in the flag byte (one line per neighbour, not
+three); the tie group's buffer allocated once; unsigned indices (no wraparound). What did not: a
+bottom-up or branchless heap pop (5-15 % slower), a binary heap (12 % slower), the strides as a
+tuple (slower), the rare raise of a key as a call (30 % slower: the loop's code layout is fragile,
+so every change here is measured), software prefetch of the neighbours (2-7 %, not worth an LLVM
 intrinsic). scikit-fmm on the same grid: 1.29-1.31 s.
 """
 
@@ -123,44 +126,42 @@ def _set_key(hk, hv, pos, i, key, size):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _solve(i, avoid, order, speed, t, flag, shift, idx2):
-    """The root of node i's quadratic from its frozen neighbours on the axes not in the bit mask
-    ``avoid``; for a negative discriminant, -b / 2a at order 1 and nan at order 2. (Padded grid:
-    two mask layers, no bounds to check.)"""
-    n = shift.shape[0]
-    a = 0.0
-    b = 0.0
-    c = 0.0
-    for dim in range(n):
-        if (avoid >> dim) & 1:
+def _axis(i, s, order, t, flag, a, b, c, idx2):
+    """Axis of stride s's terms of node i's quadratic, added to (a, b, c): its frozen neighbour of
+    smaller |T| (value1) and, at order 2, the one beyond it (value2). (Padded grid: two mask
+    layers, no bounds to check.)"""
+    v1 = MAX_DOUBLE
+    v2 = MAX_DOUBLE
+    for jj in range(2):
+        off = s if jj else -s
+        na = i + off
+        fa = flag[U(na)]
+        if fa & STATE != FROZEN:
             continue
-        v1 = MAX_DOUBLE
-        v2 = MAX_DOUBLE
-        s = shift[dim]
-        for jj in range(2):
-            off = s if jj else -s
-            na = i + off
-            fa = flag[U(na)]
-            if fa & STATE != FROZEN:
-                continue
-            if abs(t[U(na)]) < abs(v1):
-                v1 = t[U(na)]
-                if order == 2:
-                    na2 = na + off
-                    f2 = flag[U(na2)]
-                    if f2 & STATE == FROZEN and ((t[U(na2)] <= v1 and v1 >= 0) or (t[U(na2)] >= v1 and v1 <= 0)):
-                        v2 = t[U(na2)]
-                        if (f2 ^ fa) & SIGNS == SIGNS or (f2 ^ flag[U(i)]) & SIGNS == SIGNS:  # phi's signs opposite
-                            v2 = -v2
-        if v2 < MAX_DOUBLE:
-            tp = _ONE_THIRD * (4 * v1 - v2)
-            a += idx2 * _AA
-            b -= idx2 * 2 * _AA * tp
-            c += idx2 * _AA * (tp * tp)
-        elif v1 < MAX_DOUBLE:
-            a += idx2
-            b -= idx2 * 2 * v1
-            c += idx2 * (v1 * v1)
+        if abs(t[U(na)]) < abs(v1):
+            v1 = t[U(na)]
+            if order == 2:
+                na2 = na + off
+                f2 = flag[U(na2)]
+                if f2 & STATE == FROZEN and ((t[U(na2)] <= v1 and v1 >= 0) or (t[U(na2)] >= v1 and v1 <= 0)):
+                    v2 = t[U(na2)]
+                    if (f2 ^ fa) & SIGNS == SIGNS or (f2 ^ flag[U(i)]) & SIGNS == SIGNS:  # phi's signs opposite
+                        v2 = -v2
+    if v2 < MAX_DOUBLE:
+        tp = _ONE_THIRD * (4 * v1 - v2)
+        a += idx2 * _AA
+        b -= idx2 * 2 * _AA * tp
+        c += idx2 * _AA * (tp * tp)
+    elif v1 < MAX_DOUBLE:
+        a += idx2
+        b -= idx2 * 2 * v1
+        c += idx2 * (v1 * v1)
+    return a, b, c
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _root(i, order, speed, a, b, c):
+    """The quadratic's root; for a negative discriminant, -b / 2a at order 1 and nan at order 2."""
     c -= speed[U(i)]  # 1 / speed^2, precomputed by the march
     det = b * b - 4 * a * c
     if det >= 0:
@@ -168,6 +169,27 @@ def _solve(i, avoid, order, speed, t, flag, shift, idx2):
     if order == 1:
         return (-b + 0.0) / 2.0 / a  # what scikit-fmm's order 1 returns: the discriminant taken as 0
     return np.nan
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _solve(i, avoid, order, speed, t, flag, shift, idx2):
+    """The root of node i's quadratic from its frozen neighbours on the axes not in the bit mask ``avoid``."""
+    a = 0.0
+    b = 0.0
+    c = 0.0
+    for dim in range(shift.shape[0]):
+        if not (avoid >> dim) & 1:
+            a, b, c = _axis(i, shift[dim], order, t, flag, a, b, c, idx2)
+    return _root(i, order, speed, a, b, c)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _solve3(i, order, speed, t, flag, s0, s1, s2, idx2):
+    """:func:`_solve` of a 3-D grid on every axis, the strides in registers (see the module docstring)."""
+    a, b, c = _axis(i, s0, order, t, flag, 0.0, 0.0, 0.0, idx2)
+    a, b, c = _axis(i, s1, order, t, flag, a, b, c, idx2)
+    a, b, c = _axis(i, s2, order, t, flag, a, b, c, idx2)
+    return _root(i, order, speed, a, b, c)
 
 
 @njit(cache=True, error_model="numpy")
@@ -209,7 +231,7 @@ def _update(i, order, speed, t, flag, shift, idx2):
 
 @njit(cache=True, error_model="numpy")
 def _update_once(i, order, speed, t, flag, shift, idx2):
-    """:func:`_update` as a call (the band's first nodes: inlined only in the march's loop, for compile time)."""
+    """:func:`_update` as a call (the band's first nodes, and the march's loop when not 3-D: see there)."""
     return _update(i, order, speed, t, flag, shift, idx2)
 
 
@@ -246,6 +268,9 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
     """
     n = shift.shape[0]
     P = phi.shape[0]
+    s0 = shift[0]
+    s1 = shift[1] if n > 1 else 0
+    s2 = shift[2] if n > 2 else 0
     idx2 = 1 / h / h
     hk, hv, pos = work
     frozen = 0
@@ -363,8 +388,14 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
                             continue
                     elif fl != NARROW and fl != FAR:
                         continue
-                    # one call site of the (inlined) update: the neighbour, or the node behind it
-                    v = _update(na, order, speed, t, flag, shift, idx2)
+                    # the update of the neighbour, or of the node behind it: 3-D inlined, once; any
+                    # other dimension a call (two inlined copies spill registers: 1.6x slower)
+                    if n == 3:
+                        v = _solve3(na, order, speed, t, flag, s0, s1, s2, idx2)
+                        if not (v == v or order == 1):
+                            v = _redo(na, order, speed, t, flag, shift, idx2)
+                    else:
+                        v = _update_once(na, order, speed, t, flag, shift, idx2)
                     if not (v < np.inf):
                         status = bad
                         break
