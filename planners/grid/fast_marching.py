@@ -6,8 +6,8 @@ of J, solves the eikonal equation |grad u| = c(q) in the valid region, u = 0 at 
 scikit-fmm's scheme (``skfmm.travel_time``, speed 1 / c, first- or second-order upwind stencil)
 solves it on the joint grid q_lo + k h; invalid configurations are masked out, so the front
 never enters them. The march runs compiled (:mod:`planners.grid.fmm_kernel`, the same floats as
-scikit-fmm, bit for bit, tested against it; 1.3-1.5x faster, and without the masked-array
-passes around the call: thesis-lift at 2 deg, 1.67 s -> 1.00 s for the whole plan);
+scikit-fmm, bit for bit, tested against it; on thesis-lift's whole 2 deg grid 0.51 s against
+scikit-fmm's 1.68 s, and the whole plan 0.49 s against 1.70 s with ``engine = "scikit-fmm"``);
 ``engine = "scikit-fmm"`` runs scikit-fmm itself. Unlike a lattice search, whose value converges to the lattice metric's
 optimum (a few percent above the continuous one, the stencil's distortion), u converges to
 the continuous optimum as h -> 0 (first order near kinks and masks, second order where u is
@@ -238,7 +238,7 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     """u on the grid of spacing ``resolution_rad`` (see the module docstring). Raises ValueError if too large.
 
     ``engine``: "compiled" (:mod:`planners.grid.fmm_kernel`, scikit-fmm's scheme, equal to it value
-    for value, about 1.3x faster on its own and without the masked-array passes around it) or
+    for value, about 3x faster on its own and without the masked-array passes around it) or
     "scikit-fmm" (``skfmm.travel_time`` itself).
 
     ``align_goal``: the grid is q_goal + k h (inside the bounds), so the source sits on a node and

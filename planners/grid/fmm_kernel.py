@@ -46,7 +46,8 @@ three); the tie group's buffer allocated once; unsigned indices (no wraparound).
 bottom-up or branchless heap pop (5-15 % slower), a binary heap (12 % slower), the strides as a
 tuple (slower), the rare raise of a key as a call (30 % slower: the loop's code layout is fragile,
 so every change here is measured), software prefetch of the neighbours (2-7 %, not worth an LLVM
-intrinsic). scikit-fmm on the same grid: 1.29-1.31 s.
+intrinsic). On thesis-lift's whole 2 deg grid (2.1 M nodes, no early stop), best of 4: scikit-fmm
+1.68 s, this kernel 0.51 s.
 """
 
 from __future__ import annotations
