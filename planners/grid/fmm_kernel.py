@@ -391,7 +391,7 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
                         continue
                     # the update of the neighbour, or of the node behind it: 3-D inlined, once; any
                     # other dimension a call (two inlined copies spill registers: 1.6x slower)
-                    if n == 3:
+                    if n == 3:  # :func:`_update`'s rule, written out (through a shared inline helper: 1.6x slower)
                         v = _solve3(na, order, speed, t, flag, s0, s1, s2, idx2)
                         if not (v == v or order == 1):
                             v = _redo(na, order, speed, t, flag, shift, idx2)
@@ -402,7 +402,7 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
                         break
                     if v != 0:
                         t[U(na)] = v
-                        if fl == NARROW or fl == FROZEN:
+                        if fl == NARROW or fl == FROZEN:  # the neighbour, or the narrow node behind it
                             _set_key(hk, hv, pos, pos[U(na)], abs(v), size)
                         else:
                             flag[U(na)] += NARROW - FAR
