@@ -96,3 +96,47 @@ def test_compiled_node_pass_equals_the_rule_in_numpy(name):
     r = np.sort(region)
     assert np.array_equal(lazy.valid[r], whole.valid[r]) and np.array_equal(lazy.rate[r], whole.rate[r])
     assert ok.any() and not ok.all() if pb.obstacles else ok.any()
+
+
+def _pair_bits_by_numpy(safe: np.ndarray, shape: tuple[int, ...], steps: np.ndarray, forward: np.ndarray,
+                        nbytes: int) -> tuple[np.ndarray, int]:
+    """The oracle of _safe_pair_bits: per direction, the shifted boxes of the safe grid (numpy slices)."""
+    S = safe.reshape(shape).astype(bool)
+    D = len(steps)
+    bits = np.zeros((S.size, D), dtype=bool)
+    count = 0
+    for d in range(D):
+        if not (forward[d] or forward[D - 1 - d]):
+            continue
+        src = tuple(slice(max(0, -s), n - max(0, s)) for s, n in zip(steps[d], shape, strict=True))
+        dst = tuple(slice(max(0, s), n - max(0, -s)) for s, n in zip(steps[d], shape, strict=True))
+        both = np.zeros(shape, dtype=bool)
+        both[src] = S[src] & S[dst]
+        bits[:, d] = both.reshape(-1)
+        count += int(both.sum()) if forward[d] else 0
+    packed = np.packbits(bits, axis=1, bitorder="little")
+    out = np.zeros((S.size, nbytes), np.uint8)
+    out[:, :packed.shape[1]] = packed
+    return out, count
+
+
+@pytest.mark.parametrize("shape,stencil", [((9, 7, 11), "full"), ((9, 7, 11), "extended"), ((13, 10), "full"),
+                                           ((13, 10), "extended"), ((4, 3, 3, 5), "full"), ((17,), "full")])
+def test_safe_pair_bits_equal_numpy_slices_in_any_chunking(shape, stencil):
+    from planners.grid.lattice import _safe_pair_bits, direction_steps
+
+    rng = np.random.default_rng(len(shape) * 7 + len(stencil))
+    steps = direction_steps(len(shape), stencil)
+    D = len(steps)
+    strides = np.array([int(np.prod(shape[a + 1:])) for a in range(len(shape))], np.int64)
+    offs = steps @ strides
+    nbytes = (D + 7) // 8
+    N = int(np.prod(shape))
+    safe = (rng.random(N) < 0.8).astype(np.uint8)
+    for forward in ((np.arange(D) >= D // 2).astype(np.uint8), (rng.random(D) < 0.3).astype(np.uint8)):
+        ref, ref_count = _pair_bits_by_numpy(safe, shape, steps, forward, nbytes)
+        for chunk in (N, 37, 5):  # chunks that start and end inside rows
+            bits = np.zeros((N, nbytes), np.uint8)
+            count = sum(_safe_pair_bits(safe, np.asarray(shape, np.int64), steps, offs, forward, bits, a,
+                                        min(a + chunk, N)) for a in range(0, N, chunk))
+            assert count == ref_count and np.array_equal(bits, ref), (chunk, forward.tolist())

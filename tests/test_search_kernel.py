@@ -348,3 +348,34 @@ def test_shipped_lattice_path_equals_scipy():
     res = search(lat.graph(), ends.s0, ends.g0)
     assert res.cost == pytest.approx(dist[ends.g0], rel=1e-12)
     assert res.path.tolist() == _scipy_path(pred, ends.s0, ends.g0)
+
+
+@pytest.mark.parametrize("res_deg", [8.0, 12.0])
+def test_closed_bitmap_changes_no_cost_path_or_count(res_deg, monkeypatch):
+    """The extended stencil's Dijkstra skips closed neighbours by a bitmap: on the shelf lattice (obstacles,
+    so some nodes are blocked), every g, the path and the expansion count equal the search that reads g, and
+    the goal's cost equals scipy's on the same edges (costed by the exact model, edge by edge)."""
+    from benchmarks.scenarios import load_scenario
+    from planners.grid.exact_edges import edge_costs_of
+    from planners.grid.lattice import build_lattice
+
+    problem = load_scenario("shelf")
+    lat = build_lattice(problem, float(np.deg2rad(res_deg)), "extended")
+    g = lat.graph()
+    assert search_kernel.use_closed_bitmap(g)
+    valid = np.flatnonzero(lat.valid)
+    start, goal = int(valid[0]), int(valid[-1])
+    with_map = search(g, start, -1)
+    to_goal = search(g, start, goal)
+    monkeypatch.setattr(search_kernel, "use_closed_bitmap", lambda graph: False)
+    plain = search(g, start, -1)
+    plain_goal = search(g, start, goal)
+    assert np.array_equal(with_map.g, plain.g) and with_map.expanded == plain.expanded
+    assert with_map.generated == plain.generated
+    assert to_goal.path.tolist() == plain_goal.path.tolist() and to_goal.cost == plain_goal.cost
+    bits = np.unpackbits(lat.edge_bits, axis=1, bitorder="little")[:, :len(lat.steps)]
+    vs, ds = np.nonzero(bits)
+    w = edge_costs_of(g.exact, vs.astype(np.int64), ds.astype(np.int64))
+    A = csr_matrix((np.maximum(w, 1e-300), (vs, vs + lat.dir_offset[ds])), shape=(lat.n_nodes,) * 2)
+    ref = sp_dijkstra(A, directed=True, indices=start)
+    np.testing.assert_allclose(with_map.g, ref, rtol=1e-12, atol=1e-250)

@@ -198,6 +198,8 @@ class _Half:
         self.n_settled = 0
         self.best = np.array([np.inf, -1.0, -1.0, -1.0])
         self.exact = exact
+        # the kernel's bitmap of CLOSED nodes (None: it reads g), see search_kernel.use_closed_bitmap
+        self.closed = np.zeros((N + 7) // 8, dtype=np.uint8) if sk.use_closed_bitmap(graph) else None
         self.touched = np.zeros((N >> TOUCH_SHIFT) + 1, dtype=np.uint8)
         self.touched[sources >> TOUCH_SHIFT] = 1
         self.seen = np.zeros_like(self.touched)
@@ -224,7 +226,7 @@ class _Half:
             code = sk._run(self.nd, self.rate, gr.edge_bits, gr.dir_offset, gr.dir_length, None, 1.0, None, None,
                            self.parent, self.pnone, self.hk, self.hv, self.pos, self.cnt, -1,
                            count - self.n_settled, None, True, None, None, None, None, self.exact,
-                           self.settled[self.n_settled:], self.touched)
+                           self.settled[self.n_settled:], self.touched, self.closed)
             self.n_settled += int(self.cnt[sk._EXP]) - before
             if code == sk._HEAP_FULL:
                 self.hk, self.hv = sk._grown(self.hk, self.hv, int(self.cnt[sk._HS]))
@@ -242,7 +244,7 @@ class _Half:
 
     def nbytes(self) -> int:
         return sum(a.nbytes for a in (self.nd, self.parent, self.pos, self.hk, self.hv, self.settled, self.touched,
-                                      self.seen, self.reach))
+                                      self.seen, self.reach, self.closed) if a is not None)
 
 
 def search_bidirectional(

@@ -6,9 +6,13 @@ with a_j the absolute angle phi_j at the segment's start, b_j its change over th
 M(a, b) = integral_0^1 cos(a + b s) ds = cos(a + b/2) sinc(b/2). This module writes the same
 sum with M(a, b) = cos(a) [cos(b/2) sinc(b/2)] - sin(a) [sin(b/2) sinc(b/2)]: the brackets depend
 only on the edge's direction (b = the step's change of phi, identical for every node), and
-cos a, sin a only on the node. So the kernel computes the node's n^2 angle pairs' cosines and
+cos a, sin a only on the node. So the kernel reads the node's n^2 angle pairs' cosines and
 sines once per expansion and every edge out of it is a dot product of length 2 n^2, with no
-per-edge memory (98 directions on millions of nodes would not fit). The diagonal minus terms
+per-edge memory (98 directions on millions of nodes would not fit). At a node, phi_j +- phi_m is
+a constant of the pair plus a whole multiple of h, so the cosines and sines come from one table
+per pair (a few hundred entries) instead of 2 n^2 calls of cos and sin: :func:`node_edge_costs`
+on the 98-direction stencil went from 970 to 700 ns per node (thesis-lift, 5 deg), the
+dijkstra extended search at 3 deg 15 % faster. The diagonal minus terms
 (a = 0, b = 0, M = 1) are a constant per direction. :func:`node_edge_costs` computes the dot
 products of all D directions at once with the direction innermost (the coefficients stored
 (K, D)), so the compiler runs D lanes side by side instead of one chain of 2K dependent adds per
@@ -18,8 +22,6 @@ agree bit for bit (tested). Tested against
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 from numba import njit
@@ -33,8 +35,9 @@ def exact_edge_model(problem, shape: tuple[int, ...], q_lo: np.ndarray, resoluti
 
     (shape (n,) int64, q_lo (n,), h, pj (K,) int64, pm (K,), sgn (K,) float64 +1/-1,
     alpha (D, K), beta (D, K), const (D,), length (D,), length_weight, feature buffer (2K,),
-    alpha.T (K, D), beta.T (K, D), cost buffer (D,)). The two buffers are scratch space: a thread
-    searching concurrently needs its own (:func:`thread_copy`).
+    alpha.T (K, D), beta.T (K, D), cost buffer (D,), angle-pair table (K, width, 2) of cos and sin,
+    its first index lo (K,) int64, coordinate-sum buffer (n,) int64). The buffers are scratch space: a
+    thread searching concurrently needs its own (:func:`thread_copy`).
     """
     n = len(shape)
     P = pair_weights(problem.arm.gravity_coefficients(), problem.torque_weight)
@@ -63,36 +66,52 @@ def exact_edge_model(problem, shape: tuple[int, ...], q_lo: np.ndarray, resoluti
     alpha = w_a * np.cos(half) * sinc
     beta = -w_a * np.sin(half) * sinc
     length = np.linalg.norm(dq, axis=1)
-    return (np.asarray(shape, np.int64), np.asarray(q_lo, float).copy(), float(resolution_rad), pj_a, pm_a, sg_a,
+    # the node's angle pairs from tables: phi_j = Q_j + h S_j with Q_j = sum_{a <= j} q_lo_a and S_j the
+    # sum of the node's first j + 1 coordinates (a whole number), so phi_j +- phi_m takes one of a few
+    # hundred values per pair k, tabulated once: cos and sin at (Q_j +- Q_m) + h (i + lo_k)
+    shape_a = np.asarray(shape, np.int64)
+    Q = np.cumsum(np.asarray(q_lo, float))
+    smax = np.cumsum(shape_a - 1)  # the largest S_j
+    lo = np.where(sg_a > 0, 0, -smax[pm_a])
+    hi = smax[pj_a] + np.where(sg_a > 0, smax[pm_a], 0)
+    width = int((hi - lo).max()) + 1
+    tab = np.zeros((len(pj_a), width, 2))
+    h = float(resolution_rad)
+    for k in range(len(pj_a)):
+        ang = (Q[pj_a[k]] + sg_a[k] * Q[pm_a[k]]) + h * np.arange(lo[k], lo[k] + width, dtype=float)
+        tab[k, :, 0] = np.cos(ang)
+        tab[k, :, 1] = np.sin(ang)
+    return (shape_a, np.asarray(q_lo, float).copy(), h, pj_a, pm_a, sg_a,
             np.ascontiguousarray(alpha), np.ascontiguousarray(beta), np.full(len(steps), const), length,
             float(problem.length_weight), np.zeros(2 * len(pj_a)), np.ascontiguousarray(alpha.T),
-            np.ascontiguousarray(beta.T), np.zeros(len(steps)))
+            np.ascontiguousarray(beta.T), np.zeros(len(steps)), tab, lo.astype(np.int64), np.zeros(n, np.int64))
+
+
+_SCRATCH = (11, 14, 17)  # the model's entries a search writes: the feature, cost and coordinate-sum buffers
 
 
 def thread_copy(ex: tuple | None) -> tuple | None:
     """The model with scratch buffers of its own (for a search running on another thread)."""
-    return None if ex is None else (*ex[:11], np.zeros_like(ex[11]), *ex[12:14], np.zeros_like(ex[14]))
+    return None if ex is None else tuple(np.zeros_like(x) if i in _SCRATCH else x for i, x in enumerate(ex))
 
 
 @njit(cache=True, inline="always")
 def node_features(v, ex):  # pragma: no cover - compiled
-    """Fill the model's buffer with cos and sin of the angle pairs phi_j +- phi_m at node v."""
-    shape, q_lo, h, pj, pm, sg = ex[0], ex[1], ex[2], ex[3], ex[4], ex[5]
+    """Fill the model's buffer with cos and sin of the angle pairs phi_j +- phi_m at node v (from the tables)."""
+    shape, pj, pm, sg, tab, lo, S = ex[0], ex[3], ex[4], ex[5], ex[15], ex[16], ex[17]
     buf = ex[11]
     n = shape.shape[0]
-    phi = np.empty(n)
     r = v
     for a in range(n - 1, -1, -1):
-        c = r % shape[a]
+        S[a] = r % shape[a]
         r //= shape[a]
-        phi[a] = q_lo[a] + c * h
     for a in range(1, n):
-        phi[a] += phi[a - 1]
+        S[a] += S[a - 1]
     K = pj.shape[0]
     for k in range(K):
-        A = phi[pj[k]] + sg[k] * phi[pm[k]]
-        buf[k] = math.cos(A)
-        buf[K + k] = math.sin(A)
+        i = (S[pj[k]] + S[pm[k]] if sg[k] > 0 else S[pj[k]] - S[pm[k]]) - lo[k]
+        buf[k] = tab[k, i, 0]
+        buf[K + k] = tab[k, i, 1]
 
 
 @njit(cache=True, inline="always")

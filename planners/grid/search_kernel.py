@@ -35,6 +35,9 @@ nodes (62 k entries at most on the 2.1 M-node thesis-lift lattice at 2 deg). The
 thesis-lift lattice it searched 10-25 % faster than the binary heap
 (the two kernels run interleaved, best of 4, on a shared machine).
 
+With exact edge costs (the extended stencil) Dijkstra skips a closed neighbour by a bitmap of the
+closed nodes without reading its g (see ``_run``'s ``closed`` and :func:`use_closed_bitmap`).
+
 ``dijkstra`` runs this kernel from both ends at once by default (:mod:`planners.grid.bidirectional`:
 two searches of this kernel, ``settled`` and ``touched`` recording what each half did).
 
@@ -75,6 +78,16 @@ def use_compact(graph: StrideGraph) -> bool:
     neighbour's rate (8 bytes per node instead of 16: half the search's memory for g; the search time
     on the extended stencil at 2 deg was unchanged within this VM's noise)."""
     return graph.n_nodes >= COMPACT_NODES or graph.exact is not None
+
+
+def use_closed_bitmap(graph: StrideGraph) -> bool:
+    """Whether Dijkstra skips closed neighbours by a bitmap of the closed nodes (``_run``'s ``closed``): with
+    exact edge costs (the extended stencil), whose relaxations read nothing of a neighbour but its g. On the
+    thesis-lift lattice, the kernels run interleaved in one process, best of 4-9: extended at 3 deg 17 %
+    faster; full (trapezoid, g and rate side by side) 12 % slower at 5 and 2 deg, where the bitmap's load
+    and branch come on top of a line the neighbour's rate needs anyway. (A software prefetch of the next
+    node's neighbours, tried with it, gained nothing on either.)"""
+    return graph.exact is not None
 
 
 @dataclass
@@ -283,7 +296,7 @@ def _push_sources(starts, costs, h, weight, nd, parent, pnone, hk, hv, pos, cnt,
 @njit(cache=True, nogil=True)
 def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
          parent, pnone, hk, hv, pos, cnt, goal, max_exp, trace, reopen, goal_mask=None, goal_nodes=None,
-         goal_costs=None, best=None, exact=None, settled=None, touched=None):
+         goal_costs=None, best=None, exact=None, settled=None, touched=None, closed=None):
     """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done, 3 heap full.
 
     The heap (hk, hv) may be shorter than N: before each expansion the kernel returns 3 unless
@@ -312,6 +325,12 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
     order (:mod:`planners.grid.bidirectional` scans them for meetings); ``done`` of them are written,
     which is ``cnt[_EXP]`` after the call minus before. ``touched``: None, or a uint8 array in which
     a node u put on OPEN sets ``touched[u >> TOUCH_SHIFT]`` (the blocks of nodes this search reached).
+    ``closed``: None, or a bitmap ((N + 7) // 8,) uint8 of the CLOSED nodes (bit u & 7 of byte u >> 3),
+    for Dijkstra only (no ``h``): a closed neighbour is then skipped from the bitmap without reading its
+    g. That skips only relaxations that fail anyway: with edge costs >= 0 the keys leave OPEN in
+    nondecreasing order, so a node closed before v has g[u] <= g[v] <= g[v] + cost, in floats too
+    (x + c >= x for c >= 0), and Dijkstra never re-opens. The bitmap is 1/64 of g's bytes and stays
+    in cache where g does not (the 1 deg lattice's g is 131 MB, its bitmap 2 MB).
     """
     nbytes = bits.shape[1]
     hcol = nd.shape[1] - 1  # h is the last column when there is one
@@ -338,6 +357,8 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
         if hs > 0:
             _sift_down(hk, hv, pos, rank, 0, hs, hk[hs], hv[hs])
         pos[v] = _POS_CLOSED
+        if closed is not None:
+            closed[v >> 3] |= np.uint8(1 << (v & 7))
         if settled is not None:
             settled[done] = v
         expanded += 1
@@ -386,6 +407,9 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
                             ok = False
                     if ok:
                         generated += 1
+                        if closed is not None and h is None:
+                            if closed[u >> 3] & np.uint8(1 << (u & 7)):
+                                ok = False  # closed: g[u] <= g[v] (see the docstring), the relaxation fails
                     if ok:
                         if exact is None:
                             if rate is None:
@@ -594,8 +618,10 @@ def search(
         tr = (np.full(cap, -1, np.int64), np.zeros(cap, np.int64), np.full((cap, D), -1, np.int64),
               np.zeros((cap, D)), np.zeros((cap, N), np.uint8), np.zeros((cap, N)),
               np.zeros((cap, N), np.int32), np.zeros((cap, N), np.int64), np.zeros(N, np.int64))
+    # Dijkstra without a trace (which records every child, closed ones too) skips closed children by a bitmap
+    closed = np.zeros((N + 7) // 8, np.uint8) if use_closed_bitmap(graph) and h is None and tr is None else None
     fixed_bytes = (sum(a.nbytes for a in (nd, parent, pos)) + (0 if al is None else al.nbytes)
-                   + (0 if gmask is None else gmask.nbytes))
+                   + (0 if gmask is None else gmask.nbytes) + (0 if closed is None else closed.nbytes))
     w = float(weight)
     if not (w >= 0):
         raise ValueError(f"weight must be >= 0, got {weight}")
@@ -618,7 +644,7 @@ def search(
             step = min(step, left)
         code = _run(nd, rate, graph.edge_bits, graph.dir_offset, graph.dir_length, h, w, al, rk,
                     parent, pnone, hk, hv, pos, cnt, int(goal), step, tr, bool(reopen), gmask, goals, costs, best,
-                    graph.exact)
+                    graph.exact, None, None, closed)
         if code == _FOUND:
             status = "found"
             break
