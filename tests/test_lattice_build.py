@@ -140,3 +140,16 @@ def test_safe_pair_bits_equal_numpy_slices_in_any_chunking(shape, stencil):
             count = sum(_safe_pair_bits(safe, np.asarray(shape, np.int64), steps, offs, forward, bits, a,
                                         min(a + chunk, N)) for a in range(0, N, chunk))
             assert count == ref_count and np.array_equal(bits, ref), (chunk, forward.tolist())
+
+
+@pytest.mark.parametrize("name,res_deg,connectivity", [("shelf", 6.0, "full"), ("shelf", 10.0, "extended")])
+def test_pending_edges_checked_from_node_margins_equal_the_per_edge_check(name, res_deg, connectivity):
+    """The stock build checks the edges the bound leaves from their end nodes' margins, computed once per
+    node; the same edges checked one by one by ``problem.motion_valid`` (given as the lattice's
+    ``motion_check``, the generic path) set the same bits."""
+    p = load_scenario(name)
+    fast = build_lattice(p, float(np.deg2rad(res_deg)), connectivity)
+    plain = build_lattice(p, float(np.deg2rad(res_deg)), connectivity, motion_check=p.motion_valid)
+    assert fast.stats["edges_dense_checked"] == plain.stats["edges_dense_checked"] > 1000
+    assert fast.stats["edges_dense_valid"] == plain.stats["edges_dense_valid"]
+    assert np.array_equal(fast.edge_bits, plain.edge_bits)

@@ -173,3 +173,30 @@ def test_a_motion_over_the_torque_peak_is_judged_by_the_peak(half_deg):
                     start=np.deg2rad([-80.0]), goal=np.deg2rad([70.0]), name="peak")
         assert bool(p.is_valid(qa)[0]) and bool(p.is_valid(qb)[0])  # both ends are valid
         assert bool(p.motion_valid(qa, qb)[0]) is expect, (half_deg, limit)
+
+
+@pytest.mark.parametrize("which", ["boards", "torque"])
+def test_the_check_from_known_end_margins_equals_the_whole_check(which):
+    """``motion_rows_ends`` (the lattice's check, the ends' margins computed once per node) gives every
+    verdict and witness of ``motion_rows`` (which evaluates the ends itself), bit for bit, on motions
+    near boards, corners and torque limits, ends out of bounds and invalid ends included."""
+    from planners.problem.motion import margin_rows, motion_rows, motion_rows_ends
+
+    p = board_problem(0.01) if which == "boards" else torque_problem()
+    rng = np.random.default_rng(21)
+    qa, qb = near_motions(p, rng, 600, lambda q: np.ones(len(q), bool), 8.0)
+    qa = np.concatenate([qa, rng.uniform(p.q_min - 0.1, p.q_max + 0.1, (300, p.n))])  # invalid and outside ends too
+    qb = np.concatenate([qb, rng.uniform(p.q_min - 0.1, p.q_max + 0.1, (300, p.n))])
+    d = p.validity_data()
+    m = len(qa)
+    ref_v, ref_w = np.empty(m, np.int8), np.empty(m)
+    motion_rows(d.consts, d.kabs, d.lengths, d.lo, d.hi, qa, qb, d.tol_m, d.tol_nm, ref_v, ref_w)
+    ends = np.concatenate([qa, qb])
+    TM, CM, OK = np.empty(ends.shape), np.empty(ends.shape), np.empty(2 * m, np.uint8)
+    margin_rows(d.consts, ends, TM, CM, OK)
+    v, w = np.empty(m, np.int8), np.empty(m)
+    ia = np.arange(m, dtype=np.int64)
+    motion_rows_ends(d.consts, d.kabs, d.lengths, d.lo, d.hi, qa, qb, TM, CM, OK, ia, ia + m, d.tol_m, d.tol_nm,
+                     v, w)
+    assert np.array_equal(v, ref_v) and np.array_equal(w, ref_w)
+    assert {VALID, INVALID} <= set(v.tolist())

@@ -13,7 +13,10 @@ Fast edge validity (``edge_check="lipschitz"``, the default for a plain :class:`
 calling the certified check on all ~26 N edges costs more than needed for millions of
 nodes, so every edge is first tested, from the node margins already computed, against
 the bound that the certified check applies first to a whole segment (below), and only
-the edges it cannot certify go to ``problem.motion_valid`` (batched), which subdivides.
+the edges it cannot certify go to the certified check (batched), which subdivides; for the
+stock problem from their end nodes' exact margins, computed once per node
+(:func:`planners.problem.motion.motion_rows_ends`, the same verdicts as ``problem.motion_valid``,
+tested): on shelf at 2 deg the ends were 2 of the 5 configurations an edge's check evaluated.
 Along a segment q(s) = q_a + s (q_b - q_a), s in [0, 1],
 the absolute link angles phi_j(s) move linearly by dphi_j = sum_{l <= j} dq_l.
 
@@ -64,7 +67,7 @@ from planners.grid.exact_edges import exact_edge_model
 from planners.grid.search_kernel import StrideGraph
 from planners.grid.threads import cores, shared_pool
 from planners.problem import Problem
-from planners.problem.motion import valid_row
+from planners.problem.motion import VALID, margin_rows, motion_rows_ends, valid_row
 from planners.problem.obstacles import Box, Circle, Floor
 from planners.problem.static_cost import cost_rate_row
 
@@ -406,10 +409,22 @@ class Lattice:
         del pend
         ndense_ok = 0
         check = self.motion_check or p.motion_valid
+        stock = own_api and self.motion_check is None
+        threads = min(build_threads(), -(-vs.size // PAIR_CHUNK)) if stock else 1
+        ends = self._end_margins(vs, ds, threads, deadline) if stock and self._vdata is not None else None
 
         def dense(a: int) -> np.ndarray:
             if deadline is not None and time.perf_counter() > deadline:
                 raise LatticeTimeout
+            if ends is not None:  # the certified check from the ends' margins, computed once per node
+                nodes, ia, ib, TM, CM, OK = ends
+                b = min(a + PAIR_CHUNK, vs.size)
+                qa, qb = self.config(nodes[ia[a:b]]), self.config(nodes[ib[a:b]])
+                d = self._vdata
+                verdict, witness = np.empty(b - a, np.int8), np.empty(b - a)
+                motion_rows_ends(d.consts, d.kabs, d.lengths, d.lo, d.hi, qa, qb, TM, CM, OK, ia[a:b], ib[a:b],
+                                 d.tol_m, d.tol_nm, verdict, witness)
+                return verdict == VALID
             qa = self.config(vs[a:a + PAIR_CHUNK])
             qb = qa + self.steps[ds[a:a + PAIR_CHUNK]] * self.resolution_rad
             return np.asarray(check(qa, qb), dtype=bool)
@@ -417,7 +432,6 @@ class Lattice:
         starts = range(0, vs.size, PAIR_CHUNK)
         # the stock problem's compiled check releases the GIL: chunks on one thread per core, bits set
         # here in chunk order (each edge's verdict is its own, so the bits equal a serial build's)
-        threads = min(build_threads(), len(starts)) if (own_api and self.motion_check is None) else 1
         verdicts = map_chunks(dense, starts, threads)
         for a, ok in zip(starts, verdicts, strict=True):
             v, d = vs[a:a + PAIR_CHUNK], ds[a:a + PAIR_CHUNK]
@@ -430,6 +444,28 @@ class Lattice:
         st["edges_dense_valid"] = st.get("edges_dense_valid", 0) + ndense_ok
         st["node_time_s"] = st.get("node_time_s", 0.0) + t_nodes
         st["build_time_s"] = st.get("build_time_s", 0.0) + time.perf_counter() - t0
+
+    def _end_margins(self, vs: np.ndarray, ds: np.ndarray, threads: int, deadline: float | None) -> tuple:
+        """The pending edges' end nodes and their exact margins, for the certified check of the stock problem:
+        (nodes (k,) sorted, ia, ib: each edge's two ends as rows of them, torque margins TM (k, n) N·m,
+        clearances CM (k, n) m, OK (k,) uint8), by :func:`planners.problem.motion.margin_rows` (the check's
+        own evaluation) in chunks on the build's threads. Each edge runs from node vs to node vs + offset
+        (both as :meth:`config` places them, as a path through the lattice does)."""
+        nodes = np.unique(np.concatenate([vs, vs + self.dir_offset[ds]]))
+        ia = np.searchsorted(nodes, vs)
+        ib = np.searchsorted(nodes, vs + self.dir_offset[ds])
+        k, n = nodes.size, self.n
+        TM, CM, OK = np.empty((k, n)), np.empty((k, n)), np.empty(k, np.uint8)
+        c = self._vdata.consts
+
+        def chunk(a: int) -> None:
+            if deadline is not None and time.perf_counter() > deadline:
+                raise LatticeTimeout
+            b = min(a + NODE_CHUNK, k)
+            margin_rows(c, self.config(nodes[a:b]), TM[a:b], CM[a:b], OK[a:b])
+
+        map_chunks(chunk, range(0, k, NODE_CHUNK), max(1, min(threads, -(-k // NODE_CHUNK))))
+        return nodes, ia, ib, TM, CM, OK
 
     def _evaluate_chunk(self, idx: np.ndarray, contiguous: bool, lip: bool, own_api: bool) -> None:
         """Node data of the nodes ``idx`` (sorted; a range when ``contiguous``): writes only their entries."""

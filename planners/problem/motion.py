@@ -211,6 +211,18 @@ def certify_motion_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
     Returns:
         VALID, INVALID or BELOW_TOLERANCE.
     """
+    return _certify_with(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness, _scratch(qa.shape[0]))
+
+
+def _scratch_py(n):
+    """The work arrays of :func:`_certify_with` for n joints (one set serves any number of motions)."""
+    return (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((1, n + 1, 2)), np.empty(_STACK),
+            np.empty(_STACK), np.empty((_STACK, n)), np.empty((_STACK, n)), np.empty((_STACK, n)),
+            np.empty((_STACK, n)), np.empty(n), np.empty(n), np.empty(n))
+
+
+def _certify_with_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness, sc):
+    """:func:`certify_motion_py` with its work arrays given (``sc``, from :func:`_scratch_py`): the ends."""
     n = qa.shape[0]
     witness[0] = 0.0
     if not in_bounds_nb(lo, hi, qa):
@@ -218,10 +230,24 @@ def certify_motion_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
     if not in_bounds_nb(lo, hi, qb):
         witness[0] = 1.0
         return INVALID
-    dq = np.empty(n)
-    B = np.empty(n)
-    C = np.empty(n)
-    D = np.empty(n)
+    pos, TA, CA, TB, CB, q = sc[4], sc[7], sc[8], sc[9], sc[10], sc[11]
+    for j in range(n):
+        q[j] = qa[j]
+    if not _margins(c, q, pos, TA[0], CA[0]):
+        return INVALID
+    for j in range(n):
+        q[j] = qb[j]
+    if not _margins(c, q, pos, TB[0], CB[0]):
+        witness[0] = 1.0
+        return INVALID
+    return _bisect(c, kabs, lengths, qa, qb, tol_m, tol_nm, witness, sc)
+
+
+def _bisect_py(c, kabs, lengths, qa, qb, tol_m, tol_nm, witness, sc):
+    """The subdivision of the motion qa -> qb whose ends are valid, their margins in row 0 of the stacks
+    TA, CA (qa) and TB, CB (qb) of ``sc``; returns VALID or BELOW_TOLERANCE, or INVALID at a midpoint."""
+    n = qa.shape[0]
+    dq, B, C, D, pos, S0, S1, TA, CA, TB, CB, q, tm, cm = sc
     phi = 0.0
     reach = 0.0
     for j in range(n):
@@ -239,30 +265,6 @@ def certify_motion_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
         eps_t += 1e-12 * kabs[j]
         B[j] = acc * (1.0 + _REL)
         C[j] = 0.125 * acc2 * (1.0 + _REL)
-    pos = np.empty((1, n + 1, 2))
-    S0 = np.empty(_STACK)
-    S1 = np.empty(_STACK)
-    TA = np.empty((_STACK, n))
-    CA = np.empty((_STACK, n))
-    TB = np.empty((_STACK, n))
-    CB = np.empty((_STACK, n))
-    q = np.empty(n)
-    tm = np.empty(n)
-    cm = np.empty(n)
-    for j in range(n):
-        q[j] = qa[j]
-    if not _margins(c, q, pos, tm, cm):
-        return INVALID
-    for j in range(n):
-        TA[0, j] = tm[j]
-        CA[0, j] = cm[j]
-        q[j] = qb[j]
-    if not _margins(c, q, pos, tm, cm):
-        witness[0] = 1.0
-        return INVALID
-    for j in range(n):
-        TB[0, j] = tm[j]
-        CB[0, j] = cm[j]
     S0[0] = 0.0
     S1[0] = 1.0
     sp = 1
@@ -322,23 +324,83 @@ def certify_motion_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
 
 
 _margins = stock_margins
+_scratch = njit(cache=True)(_scratch_py)
+_bisect = njit(cache=True)(_bisect_py)
+_certify_with = njit(cache=True)(_certify_with_py)
 certify_motion = njit(cache=True)(certify_motion_py)
 
 
 def python_certifier(margins: Callable) -> Callable:
-    """:func:`certify_motion_py` (the same code object) run in Python with ``margins`` as ``_margins``."""
-    return types.FunctionType(certify_motion_py.__code__, {**globals(), "_margins": margins}, "certify_motion_py")
+    """:func:`certify_motion_py` (the same code objects) run in Python with ``margins`` as ``_margins``."""
+    g = {**globals(), "_margins": margins, "_scratch": _scratch_py}
+    g["_bisect"] = types.FunctionType(_bisect_py.__code__, g, "_bisect_py")
+    g["_certify_with"] = types.FunctionType(_certify_with_py.__code__, g, "_certify_with_py")
+    return types.FunctionType(certify_motion_py.__code__, g, "certify_motion_py")
 
 
 @njit(cache=True, nogil=True)
 def motion_rows(c, kabs, lengths, lo, hi, QA, QB, tol_m, tol_nm, verdict, witness):  # pragma: no cover
     """:func:`certify_motion` for each row of QA, QB (m, n); writes verdict (m,) int8 and witness s (m,).
 
-    Releases the GIL (a lattice build checks its pending edges on one thread per core)."""
+    Releases the GIL (a lattice build checks its pending edges on one thread per core). One set of
+    work arrays serves every row (allocating them per motion took 9 % of the check on shelf's lattice)."""
     w = np.empty(1)
+    sc = _scratch(QA.shape[1])
     for r in range(QA.shape[0]):
-        verdict[r] = certify_motion(c, kabs, lengths, lo, hi, QA[r], QB[r], tol_m, tol_nm, w)
+        verdict[r] = _certify_with(c, kabs, lengths, lo, hi, QA[r], QB[r], tol_m, tol_nm, w, sc)
         witness[r] = w[0]
+
+
+@njit(cache=True, nogil=True)
+def motion_rows_ends(c, kabs, lengths, lo, hi, QA, QB, TM, CM, OK, ia, ib, tol_m, tol_nm, verdict,
+                     witness):  # pragma: no cover - compiled
+    """:func:`motion_rows` of motions between configurations whose margins are known: row r runs from
+    the configuration of margins row ia[r] of TM, CM (torque margins, clearances (k, n)) to that of
+    row ib[r]; OK (k,) uint8 says whether each is valid apart from its bounds (:func:`stock_margins`'s
+    verdict, whose outputs TM, CM are). The same verdicts and witnesses, bit for bit, as computing the
+    ends again (a lattice's edges share their ends: on shelf at 2 deg the ends were 2 of the 5
+    configurations a pending edge's check evaluates)."""
+    w = np.empty(1)
+    n = QA.shape[1]
+    sc = _scratch(n)
+    TA, CA, TB, CB = sc[7], sc[8], sc[9], sc[10]
+    for r in range(QA.shape[0]):
+        qa = QA[r]
+        qb = QB[r]
+        w[0] = 0.0
+        a = ia[r]
+        b = ib[r]
+        # in the order of _certify_with: both ends' bounds, then the ends' validity
+        if not in_bounds_nb(lo, hi, qa):
+            verdict[r] = INVALID
+        elif not in_bounds_nb(lo, hi, qb):
+            w[0] = 1.0
+            verdict[r] = INVALID
+        elif OK[a] == 0:
+            verdict[r] = INVALID
+        elif OK[b] == 0:
+            w[0] = 1.0
+            verdict[r] = INVALID
+        else:
+            for j in range(n):
+                TA[0, j] = TM[a, j]
+                CA[0, j] = CM[a, j]
+                TB[0, j] = TM[b, j]
+                CB[0, j] = CM[b, j]
+            verdict[r] = _bisect(c, kabs, lengths, qa, qb, tol_m, tol_nm, w, sc)
+        witness[r] = w[0]
+
+
+@njit(cache=True, nogil=True)
+def margin_rows(c, Q, TM, CM, OK):  # pragma: no cover - compiled
+    """:func:`stock_margins` of every row of Q (k, n) into TM, CM (k, n) and OK (k,) uint8."""
+    n = Q.shape[1]
+    pos = np.empty((1, n + 1, 2))
+    q = np.empty(n)
+    for r in range(Q.shape[0]):
+        for j in range(n):
+            q[j] = Q[r, j]
+        OK[r] = 1 if stock_margins(c, q, pos, TM[r], CM[r]) else 0
 
 
 @njit(cache=True)
@@ -486,6 +548,11 @@ def warmup() -> None:
         clearance_rows(c, Q, True, np.empty((2, n)))
         motion_rows(c, np.ones(n), np.ones(n), -np.ones(n), np.ones(n), Q, Q + 0.1, TOL_M, TOL_NM,
                     np.empty(2, np.int8), np.empty(2))
+        TM, CM, OK = np.empty((2, n)), np.empty((2, n)), np.empty(2, np.uint8)
+        margin_rows(c, Q, TM, CM, OK)
+        ends = np.arange(2, dtype=np.int64)
+        motion_rows_ends(c, np.ones(n), np.ones(n), -np.ones(n), np.ones(n), Q, Q + 0.1, TM, CM, OK, ends,
+                         ends[::-1].copy(), TOL_M, TOL_NM, np.empty(2, np.int8), np.empty(2))
 
 
 @njit(cache=True)
