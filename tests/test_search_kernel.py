@@ -379,3 +379,27 @@ def test_closed_bitmap_changes_no_cost_path_or_count(res_deg, monkeypatch):
     A = csr_matrix((np.maximum(w, 1e-300), (vs, vs + lat.dir_offset[ds])), shape=(lat.n_nodes,) * 2)
     ref = sp_dijkstra(A, directed=True, indices=start)
     np.testing.assert_allclose(with_map.g, ref, rtol=1e-12, atol=1e-250)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compact_layout_equals_scipy(seed, monkeypatch):
+    """The layout of large lattices (rates read from the graph, and a relaxation that first bounds the cost
+    with the neighbour's rate at 0), forced on small random graphs: scipy's costs from every start, and its
+    predecessor path with and without a heuristic (which re-opens) and a corridor mask."""
+    monkeypatch.setattr(search_kernel, "COMPACT_NODES", 0)
+    rng = np.random.default_rng(700 + seed)
+    g = random_graph(rng, (9, 8, 7), blocked=0.15)
+    assert search_kernel.use_compact(g)
+    A = explicit_csr(g)
+    start, goal = (int(x) for x in rng.integers(g.n_nodes, size=2))
+    dist, pred = sp_dijkstra(A, directed=True, indices=start, return_predecessors=True)
+    np.testing.assert_allclose(search(g, start, -1).g, dist, rtol=1e-12, atol=0)
+    if not np.isfinite(dist[goal]) or start == goal:
+        return
+    to_goal = sp_dijkstra(A.T.tocsr(), directed=True, indices=goal)
+    for h in (None, np.where(np.isfinite(to_goal), 0.7 * to_goal, np.inf),
+              np.where(np.isfinite(to_goal), rng.uniform(0.0, 1.0, g.n_nodes) * to_goal, np.inf)):
+        for allowed in (None, np.ones(g.n_nodes, np.uint8)):
+            res = search(g, start, goal, heuristic=h, allowed=allowed)
+            assert res.cost == pytest.approx(dist[goal], rel=1e-12)
+            assert res.path.tolist() == _scipy_path(pred, start, goal)

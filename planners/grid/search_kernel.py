@@ -25,15 +25,20 @@ so results are reproducible.
 The per-node arrays are (g, rate) pairs (and h for A*), the parent's direction and the heap
 position, which also tells the state (a slot >= 0 on OPEN, -1 new, -2 closed): 21 bytes per
 node for Dijkstra; from ``COMPACT_NODES`` nodes on (the 1 deg lattice has 16 M) the rates are
-read from the graph's own array instead of a copy beside g, 13 bytes per node (about 10 %
-slower per relaxation in a side-by-side run, and 130 MB less at 1 deg). A node's parent is
+read from the graph's own array instead of a copy beside g, 13 bytes per node (130 MB less at
+1 deg; 17 % slower at 2 deg, forward, in one process interleaved with the copy). A neighbour's
+rate is then a cache line of its own, so a relaxation first bounds its cost with that rate at 0
+and reads the rate only when the bound beats g (exact: rates >= 0 and rounding is monotone; 5 %
+faster at 1 deg, 11.2 s against 11.8 s, the same expansions and path). A node's parent is
 stored as the direction d of the edge it was reached by (parent = node - dir_offset[d]): one
 byte (two with more than 254 directions) instead of a 4-byte index. The heap of (key, node)
 pairs starts small and doubles when full: OPEN is the search's frontier, a few percent of the
 nodes (62 k entries at most on the 2.1 M-node thesis-lift lattice at 2 deg). The heap is
 4-ary: its sift-down is half as deep and a node's children share a cache line; on the 2 deg
 thesis-lift lattice it searched 10-25 % faster than the binary heap
-(the two kernels run interleaved, best of 4, on a shared machine).
+(the two kernels run interleaved, best of 4, on a shared machine). Lazy deletion instead of the
+decrease-key (a new entry per improvement, stale ones skipped when popped, no heap positions to
+write) searched 45 % slower at 5 and 2 deg: the heap grew by the duplicates.
 
 With exact edge costs (the extended stencil) Dijkstra skips a closed neighbour by a bitmap of the
 closed nodes without reading its g (see ``_run``'s ``closed`` and :func:`use_closed_bitmap`).
@@ -410,6 +415,11 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
                         if closed is not None and h is None:
                             if closed[u >> 3] & np.uint8(1 << (u & 7)):
                                 ok = False  # closed: g[u] <= g[v] (see the docstring), the relaxation fails
+                    if ok and rate is not None and exact is None and trace is None:
+                        # rate[u] is a cache line of its own here (g is another): first the cost with
+                        # rate[u] = 0, a lower bound of ng in floats too (rates >= 0, rounding monotone)
+                        if gv + trapezoid(rv, 0.0, dir_len[d]) >= nd[u, 0]:
+                            ok = False  # ng >= g[u]: the relaxation fails without reading rate[u]
                     if ok:
                         if exact is None:
                             if rate is None:
