@@ -43,6 +43,10 @@ def test_configs_equal_the_numpy_formula():
     ref = lat.q_lo + np.stack(np.unravel_index(idx, lat.shape), axis=-1) * lat.resolution_rad
     out = lat.config(idx)
     assert out.shape == (40, 7, lat.n) and np.array_equal(out, ref)
+    # runs of consecutive nodes (stepped like an odometer), across rows and planes, mixed with jumps
+    run = np.concatenate([np.arange(lat.n_nodes), np.arange(5, 900), [3, 4, lat.n_nodes - 1, 0, 1]])
+    ref = lat.q_lo + np.stack(np.unravel_index(run, lat.shape), axis=-1) * lat.resolution_rad
+    assert np.array_equal(lat.config(run), ref)
     assert lat.config(3).shape == (lat.n,)
     with pytest.raises(ValueError):
         lat.config(np.array([lat.n_nodes]))

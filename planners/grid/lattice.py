@@ -405,7 +405,7 @@ class Lattice:
                                       self.valid, ev, tm, tq, tB, tC, cm, cq, cD, lip, use_clear,
                                       self.edge_bits, pend)
         del is_new
-        vs, ds = _extract_pending(pend, D, npend)
+        vs, ds = _extract_pending(pend, D, npend) if npend else (_SCAN_ALL, _SCAN_ALL)
         del pend
         ndense_ok = 0
         check = self.motion_check or p.motion_valid
@@ -760,14 +760,30 @@ def _store_quantized(dest: np.ndarray, idx: slice | np.ndarray, x: np.ndarray, q
 
 @njit(cache=True, nogil=True)
 def _node_configs(idx, shape, q_lo, delta, out):
-    """out[i] = q_lo + k(idx[i]) * delta, k the C-order coordinates of the node index; (m,) -> (m, n)."""
+    """out[i] = q_lo + k(idx[i]) * delta, k the C-order coordinates of the node index; (m,) -> (m, n).
+
+    A run of consecutive indices (a build's chunks) steps the coordinates like an odometer instead of
+    dividing by the shape for each node; the same coordinates, so the same floats."""
     n = shape.shape[0]
+    coord = np.zeros(n, np.int64)
+    prev = -2
     for i in range(idx.shape[0]):
         r = idx[i]
-        for a in range(n - 1, -1, -1):
-            c = r % shape[a]
-            r //= shape[a]
-            out[i, a] = q_lo[a] + np.float64(c) * delta
+        if r == prev + 1:
+            a = n - 1
+            coord[a] += 1
+            while a > 0 and coord[a] == shape[a]:
+                coord[a] = 0
+                a -= 1
+                coord[a] += 1
+        else:
+            x = r
+            for a in range(n - 1, -1, -1):
+                coord[a] = x % shape[a]
+                x //= shape[a]
+        prev = r
+        for a in range(n):
+            out[i, a] = q_lo[a] + np.float64(coord[a]) * delta
     return out
 
 
