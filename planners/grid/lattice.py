@@ -451,9 +451,14 @@ class Lattice:
         clearances CM (k, n) m, OK (k,) uint8), by :func:`planners.problem.motion.margin_rows` (the check's
         own evaluation) in chunks on the build's threads. Each edge runs from node vs to node vs + offset
         (both as :meth:`config` places them, as a path through the lattice does)."""
-        nodes = np.unique(np.concatenate([vs, vs + self.dir_offset[ds]]))
+        us = vs + self.dir_offset[ds]
+        mark = np.zeros(self.n_nodes, np.bool_)  # N bytes: the sorted set without np.unique's sort or hash
+        mark[vs] = True
+        mark[us] = True
+        nodes = np.flatnonzero(mark)
+        del mark
         ia = np.searchsorted(nodes, vs)
-        ib = np.searchsorted(nodes, vs + self.dir_offset[ds])
+        ib = np.searchsorted(nodes, us)
         k, n = nodes.size, self.n
         TM, CM, OK = np.empty((k, n)), np.empty((k, n)), np.empty(k, np.uint8)
         c = self._vdata.consts
