@@ -150,6 +150,8 @@ def ipopt_options(opt: CollocationOptions, warm: bool, verbose: bool) -> dict[st
         # iterations elsewhere, one worse optimum (thesis-lift dynamic N = 30, 3535 -> 3713). From the
         # straight line the monotone default is the more robust (shelf static N = 50 timed out adaptive).
         ipopt["mu_strategy"] = "adaptive"
+    # MUMPS's own scaling (mumps_permuting_scaling = mumps_scaling = 0) was tried off: thesis-lift dynamic
+    # N = 50 27 % faster, but shelf 1.2-1.9x slower and other iterates on 2 of 16 scenario x mode x N cases
     ipopt.update(opt.ipopt_options or {})
     return ipopt
 
