@@ -48,18 +48,22 @@ def served(tmp_path_factory):
     exe = Path(sys.executable).with_name("liftbench")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "benchmarks.cli"]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]))
+    # output to a file, not a pipe: a pipe nobody reads until the process ends can fill and block the
+    # process's next print (its "stopped" line after Ctrl-C), which would look like a hang
+    out_path = tmp_path_factory.getbasetemp() / "arena-output.txt"
+    out_file = open(out_path, "w", encoding="utf-8")
     proc = subprocess.Popen(
         [*cmd, "arena", str(run_dir), "--no-browser", "--port", str(port)],
-        stdout=subprocess.PIPE,
+        stdout=out_file,
         stderr=subprocess.STDOUT,
         text=True,
         env=env,
     )
+    proc.output_path = out_path
     try:
         ok = arena.wait_for_port(port, proc, timeout_s=180)
         if not ok:
-            out = proc.stdout.read() if proc.poll() is not None else ""
-            pytest.fail(f"liftbench arena did not serve port {port}: {out}")
+            pytest.fail(f"liftbench arena did not serve port {port}: {out_path.read_text()[-3000:]}")
         yield proc, port, run_dir
     finally:
         if proc.poll() is None:
@@ -68,6 +72,7 @@ def served(tmp_path_factory):
                 proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 proc.kill()
+        out_file.close()
 
 
 @pytest.fixture
@@ -145,8 +150,13 @@ def _check_progress_tab(browser, port):
 def test_ctrl_c_stops_planner_arena(served):
     proc, port, _ = served
     proc.send_signal(signal.SIGINT)
-    assert proc.wait(timeout=60) == 0
-    out = proc.stdout.read()
+    try:
+        code = proc.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail("liftbench arena still running 60 s after Ctrl-C; its output:\n"
+                    + proc.output_path.read_text(errors="replace")[-3000:])
+    out = proc.output_path.read_text(errors="replace")
+    assert code == 0, out[-3000:]
     assert f"Planner Arena: http://127.0.0.1:{port}" in out and "Planner Arena stopped" in out
     deadline = time.monotonic() + 20
     while _listening(port) and time.monotonic() < deadline:
