@@ -149,11 +149,13 @@ def _check_progress_tab(browser, port):
 
 def test_ctrl_c_stops_planner_arena(served):
     proc, port, _ = served
+    status = _signal_state(proc.pid)
     proc.send_signal(signal.SIGINT)
     try:
         code = proc.wait(timeout=60)
     except subprocess.TimeoutExpired:
-        pytest.fail("liftbench arena still running 60 s after Ctrl-C; its output:\n"
+        pytest.fail(f"liftbench arena still running 60 s after Ctrl-C ({status}, test process: "
+                    f"{_signal_state(os.getpid())}); its output:\n"
                     + proc.output_path.read_text(errors="replace")[-3000:])
     out = proc.output_path.read_text(errors="replace")
     assert code == 0, out[-3000:]
@@ -163,6 +165,15 @@ def test_ctrl_c_stops_planner_arena(served):
         time.sleep(0.2)
     assert not _listening(port)  # the server child is gone too
     assert arena.port_free(port)
+
+
+def _signal_state(pid: int) -> str:
+    """The signal masks of a process (/proc/PID/status: blocked, ignored, caught), for failure messages."""
+    try:
+        lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+    except OSError:
+        return "no /proc status"
+    return ", ".join(x.replace("\t", " ") for x in lines if x.startswith(("SigBlk", "SigIgn", "SigCgt")))
 
 
 def _listening(port: int) -> bool:
