@@ -52,8 +52,14 @@ def served(tmp_path_factory):
     # process's next print (its "stopped" line after Ctrl-C), which would look like a hang
     out_path = tmp_path_factory.getbasetemp() / "arena-output.txt"
     out_file = open(out_path, "w", encoding="utf-8")
+    # Ctrl-C in a terminal reaches a process whose SIGINT is at its default; a test process started in the
+    # background by a non-interactive shell inherits SIGINT *ignored* (and Python then keeps ignoring it),
+    # so the server is started through a launcher that restores the default first, then execs it
+    argv = [*cmd, "arena", str(run_dir), "--no-browser", "--port", str(port)]
+    launch = [sys.executable, "-c", "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+              "os.execv(sys.argv[1], sys.argv[1:])", *argv]
     proc = subprocess.Popen(
-        [*cmd, "arena", str(run_dir), "--no-browser", "--port", str(port)],
+        launch,
         stdout=out_file,
         stderr=subprocess.STDOUT,
         text=True,
