@@ -55,6 +55,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from planners.grid.lattice import step_coords
+
 FAR, NARROW, FROZEN, MASK = 0, 1, 2, 3
 # One byte per node: the state above in bits 0-1, phi's sign in bits 2-3 (the march reads phi only
 # for its sign, in the second-order term's flip), bit 4 a watched node; one line of memory, not three.
@@ -443,12 +445,7 @@ def _point_source(valid, rate, shape, q_lo, h, goal, r0, floor, phi, speed, flag
             x = q_lo[d] + k[d] * h - goal[d]
             d2 += x * x
             pi += (k[d] + PAD) * pst[d]
-        d = n - 1
-        k[d] += 1
-        while d > 0 and k[d] == shape[d]:
-            k[d] = 0
-            d -= 1
-            k[d] += 1
+        step_coords(k, shape)
         phi[pi] = np.sqrt(d2) - r0
         if valid[i]:
             speed[pi] = 1.0 / max(rate[i], floor)

@@ -410,7 +410,10 @@ class Lattice:
         ndense_ok = 0
         check = self.motion_check or p.motion_valid
         stock = own_api and self.motion_check is None
-        threads = min(build_threads(), -(-vs.size // PAIR_CHUNK)) if stock else 1
+        starts = range(0, vs.size, PAIR_CHUNK)
+        # the stock problem's compiled check releases the GIL: chunks on one thread per core, bits set
+        # here in chunk order (each edge's verdict is its own, so the bits equal a serial build's)
+        threads = min(build_threads(), len(starts)) if stock else 1
         ends = self._end_margins(vs, ds, threads, deadline) if stock and self._vdata is not None else None
 
         def dense(a: int) -> np.ndarray:
@@ -429,9 +432,6 @@ class Lattice:
             qb = qa + self.steps[ds[a:a + PAIR_CHUNK]] * self.resolution_rad
             return np.asarray(check(qa, qb), dtype=bool)
 
-        starts = range(0, vs.size, PAIR_CHUNK)
-        # the stock problem's compiled check releases the GIL: chunks on one thread per core, bits set
-        # here in chunk order (each edge's verdict is its own, so the bits equal a serial build's)
         verdicts = map_chunks(dense, starts, threads)
         for a, ok in zip(starts, verdicts, strict=True):
             v, d = vs[a:a + PAIR_CHUNK], ds[a:a + PAIR_CHUNK]
@@ -469,7 +469,8 @@ class Lattice:
             b = min(a + NODE_CHUNK, k)
             margin_rows(c, self.config(nodes[a:b]), TM[a:b], CM[a:b], OK[a:b])
 
-        map_chunks(chunk, range(0, k, NODE_CHUNK), max(1, min(threads, -(-k // NODE_CHUNK))))
+        starts = range(0, k, NODE_CHUNK)
+        map_chunks(chunk, starts, max(1, min(threads, len(starts))))
         return nodes, ia, ib, TM, CM, OK
 
     def _evaluate_chunk(self, idx: np.ndarray, contiguous: bool, lip: bool, own_api: bool) -> None:
@@ -658,6 +659,18 @@ def certify_safe_pairs(lat: Lattice, safe: np.ndarray, forward: np.ndarray) -> i
 
 
 @njit(cache=True, inline="always")
+def step_coords(coord, shape):  # pragma: no cover - compiled
+    """C-order coordinates ``coord`` (n,) of a node moved to the next node (an odometer: the last axis
+    counts up and carries into the one before); the grid's every walk in node order uses this."""
+    a = shape.shape[0] - 1
+    coord[a] += 1
+    while a > 0 and coord[a] == shape[a]:
+        coord[a] = 0
+        a -= 1
+        coord[a] += 1
+
+
+@njit(cache=True, inline="always")
 def _coords_of(v, shape, reach, coord):  # pragma: no cover - compiled
     """C-order coordinates of node v into coord; whether every coordinate is ``reach`` from the faces."""
     r = v
@@ -775,17 +788,9 @@ def _node_configs(idx, shape, q_lo, delta, out):
     for i in range(idx.shape[0]):
         r = idx[i]
         if r == prev + 1:
-            a = n - 1
-            coord[a] += 1
-            while a > 0 and coord[a] == shape[a]:
-                coord[a] = 0
-                a -= 1
-                coord[a] += 1
+            step_coords(coord, shape)
         else:
-            x = r
-            for a in range(n - 1, -1, -1):
-                coord[a] = x % shape[a]
-                x //= shape[a]
+            _coords_of(r, shape, 0, coord)
         prev = r
         for a in range(n):
             out[i, a] = q_lo[a] + np.float64(coord[a]) * delta
