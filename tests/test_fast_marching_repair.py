@@ -122,6 +122,60 @@ def test_relax_lowers_the_cost_towards_the_straight_line_and_stays_valid():
     assert np.array_equal(out[0], p.start) and np.array_equal(out[-1], p.goal)
 
 
+def _elastic_band_every_point(problem, path, step, rounds):
+    """The relaxation's documented rule, written plainly: every interior point of a parity tries every
+    round (no skipped points), its moves checked one by one in Python (segment costs in closed form)."""
+    from planners.grid.path_repair import FD_STEP_RAD
+    from planners.problem.static_cost import pair_weights, segment_cost_py
+
+    P = np.array(path, dtype=float)
+    lo, hi = np.asarray(problem.q_min, float), np.asarray(problem.q_max, float)
+    pw = pair_weights(problem.arm.gravity_coefficients(), problem.torque_weight)
+    lw = float(problem.length_weight)
+
+    def two(a, x, b):
+        return segment_cost_py(pw, lw, np.concatenate([a, x])) + segment_cost_py(pw, lw, np.concatenate([x, b]))
+
+    kept = 0
+    for _ in range(rounds):
+        moved = 0
+        for parity in (0, 1):
+            moves = {}
+            for i in range(1, len(P) - 1):
+                if i % 2 != parity:
+                    continue
+                a, x, b = P[i - 1], P[i], P[i + 1]
+                c0 = two(a, x, b)
+                g = np.array([(two(a, x + FD_STEP_RAD * e, b) - c0) / FD_STEP_RAD for e in np.eye(len(x))])
+                gn = math.sqrt(sum(gi * gi for gi in g))
+                if gn == 0:
+                    continue
+                for s in (step, step / 4, step / 16):
+                    y = np.minimum(np.maximum(x - s * g / gn, lo), hi)
+                    if two(a, y, b) < c0 and problem.motion_valid(a, y) and problem.motion_valid(y, b):
+                        moves[i] = y
+                        break
+            for i, y in moves.items():
+                P[i] = y
+            moved += len(moves)
+        kept += moved
+        if moved == 0:
+            break
+    return P, kept
+
+
+@pytest.mark.parametrize("name", ["two-link", "thesis-lift"])
+def test_relax_skipping_settled_points_equals_trying_every_point(name):
+    """relax_path tries a point again only once it or a neighbour moved; the plain rule tries all, every round."""
+    p = load_scenario(name)
+    path = get_planner("fast_marching", resolution_deg=10, relax_rounds=0).plan(p).waypoints
+    step = 0.125 * 10 * D2R
+    out, kept = relax_path(p, path, step, rounds=6)
+    ref, ref_kept = _elastic_band_every_point(p, path, step, 6)
+    assert kept == ref_kept and kept > len(path)  # points keep moving for several rounds
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-12)
+
+
 def test_compiled_descent_direction_points_down_a_distance_field():
     """u = |q - g| sampled on a grid: the interpolated direction is -(q - g) / |q - g| within O(h / |q - g|)."""
     h = 0.05

@@ -23,6 +23,9 @@ def test_perf_out_path():
     quick = perf_out_path(None, quick=True)
     assert quick.parts[:2] == ("results", "runs") and quick.parent.name.endswith("-perf-quick")
     assert perf_out_path("x/perf.csv", quick=True) == Path("x/perf.csv")
+    one = perf_out_path(None, quick=False, what="dynamics")  # one section's rows never replace the whole table
+    assert one.parts[:2] == ("results", "runs") and one.parent.name.endswith("-perf-dynamics")
+    assert perf_out_path(None, quick=False, what="all") == COMMITTED_PERF
     for bad in ("results/perf.csv", "results/../results/perf.csv", "results/perf_scaling.png"):
         with pytest.raises(LiftbenchError, match=r"would replace the committed results/perf\.csv"):
             perf_out_path(bad, quick=True)

@@ -7,10 +7,10 @@ missing is reported, not fatal. ``what == "all"`` runs every section in order (g
 dynamics, collocation, rrt, toppra, ruler, families, suite). After the sections, :func:`perf_targets` adds
 one row per target of the issue (section ``targets``: measured ratio, target, met or not)
 for the sections that ran. Rows go to the CSV file ``args.out`` (columns: the union of the
-rows' keys; default :data:`COMMITTED_PERF`, but with ``--quick`` a run directory
-``results/runs/<timestamp>-perf-quick/`` so that quick figures never replace the committed
-ones, see :func:`perf_out_path`) and, with ``--json``, to stdout; each section prints its own table
-(:data:`FORMATTERS`), the targets' summary last. With grid rows, a log-log plot of time
+rows' keys; default :data:`COMMITTED_PERF` for ``all``, but with ``--quick`` or one section a run
+directory ``results/runs/<timestamp>-perf-quick/`` (``-perf-SECTION/``) so that partial figures never
+replace the committed ones, see :func:`perf_out_path`) and, with ``--json``, to stdout; each section
+prints its own table (:data:`FORMATTERS`), the targets' summary last. With grid rows, a log-log plot of time
 against lattice nodes is written next to the CSV (``results/perf_scaling.png``).
 """
 
@@ -76,18 +76,19 @@ def section_function(name: str) -> Callable[[bool], list[dict]]:
         raise LiftbenchError(f"perf section {name!r} is not available ({exc})") from exc
 
 
-def perf_out_path(out: str | Path | None, quick: bool) -> Path:
+def perf_out_path(out: str | Path | None, quick: bool, what: str = "all") -> Path:
     """Where ``liftbench perf`` writes its CSV (relative to the working directory).
 
-    ``out`` when given; else :data:`COMMITTED_PERF` for full runs and a fresh run directory
-    ``results/runs/<timestamp>-perf-quick/perf.csv`` for ``--quick``. Quick figures are refused
-    over the committed file (LiftbenchError).
+    ``out`` when given; else :data:`COMMITTED_PERF` for a full ``all`` run, and a fresh run
+    directory ``results/runs/<timestamp>-perf-quick/perf.csv`` for ``--quick`` (or
+    ``...-perf-SECTION/`` for one section at full size: its rows alone would replace the committed
+    table of every section). Quick figures are refused over the committed file (LiftbenchError).
     """
     if out is None:
-        if not quick:
+        if not quick and what == "all":
             return COMMITTED_PERF
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-        return Path("results") / "runs" / f"{stamp}-perf-quick" / "perf.csv"
+        return Path("results") / "runs" / f"{stamp}-perf-{'quick' if quick else what}" / "perf.csv"
     path = Path(out)
     if quick and (path.resolve() == COMMITTED_PERF.resolve()
                   or path.resolve() == scaling_plot_path(COMMITTED_PERF).resolve()):
@@ -100,7 +101,7 @@ def cmd_perf(args: argparse.Namespace) -> int:
     """``liftbench perf [SECTION|all] [--json] [--quick] [--out FILE]``."""
     what = getattr(args, "what", "all") or "all"
     quick = bool(getattr(args, "quick", False))
-    out = perf_out_path(getattr(args, "out", None), quick)  # checked before the (long) measurements
+    out = perf_out_path(getattr(args, "out", None), quick, what)  # checked before the (long) measurements
     names = list(SECTIONS) if what == "all" else [what]
     rows: list[dict] = []
     skipped: dict[str, str] = {}

@@ -15,19 +15,25 @@ from benchmarks.scenarios import load_scenario
 from dynamics.arm import PlanarArm
 
 
-def _rate(fn: Callable[[], object], count: int, min_time_s: float = 0.2) -> float:
-    """Configurations per second of ``fn`` (which handles ``count`` configurations), best of repeats."""
-    best = np.inf
-    total = 0.0
+def _rates(fns: list[tuple[Callable[[], object], int]], min_time_s: float = 0.2) -> list[float]:
+    """Configurations per second of each ``fn`` (which handles ``count`` configurations), best of repeats.
+
+    The functions take turns, round after round, until each has run ``min_time_s`` and 3 times: a
+    ratio of two of them is then measured in the same phases of a shared machine (this VM's speed
+    changes by up to 2x from minute to minute), not one before the other.
+    """
+    best = [np.inf] * len(fns)
+    total = [0.0] * len(fns)
     reps = 0
-    while total < min_time_s or reps < 3:
-        t0 = time.perf_counter()
-        fn()
-        dt = time.perf_counter() - t0
-        best = min(best, dt)
-        total += dt
+    while min(total) < min_time_s or reps < 3:
+        for i, (fn, _) in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            dt = time.perf_counter() - t0
+            best[i] = min(best[i], dt)
+            total[i] += dt
         reps += 1
-    return count / best
+    return [count / b for (_, count), b in zip(fns, best, strict=True)]
 
 
 def pinocchio_model(arm: PlanarArm):
@@ -58,7 +64,7 @@ def perf_dynamics(quick: bool = False) -> list[dict]:
     sizes = [10**3, 10**4] if quick else [10**3, 10**4, 10**5, 10**6]
     ref_n = 2000 if quick else 20000
     qr, vr, ar = (rng.uniform(-np.pi, np.pi, (ref_n, arm.n)) for _ in range(3))
-    ref_static = ref_rnea = float("nan")
+    loop_gravity = loop_rnea = None
     if pin is not None:
         model = pinocchio_model(arm)
         data = model.createData()
@@ -71,12 +77,17 @@ def perf_dynamics(quick: bool = False) -> list[dict]:
             for k in range(ref_n):
                 pin.rnea(model, data, qr[k], vr[k], ar[k])
 
-        ref_static = _rate(loop_gravity, ref_n)
-        ref_rnea = _rate(loop_rnea, ref_n)
     for size in sizes:
         q, qd, qdd = (rng.uniform(-np.pi, np.pi, (size, arm.n)) for _ in range(3))
-        ours_static = _rate(lambda q=q: arm.static_torques(q), size)
-        ours_rnea = _rate(lambda q=q, qd=qd, qdd=qdd: arm.inverse_dynamics(q, qd, qdd), size)
+        # each of ours interleaved with its reference (see _rates)
+        pairs = {"static": [(lambda q=q: arm.static_torques(q), size)],
+                 "rnea": [(lambda q=q, qd=qd, qdd=qdd: arm.inverse_dynamics(q, qd, qdd), size)]}
+        if pin is not None:
+            pairs["static"].append((loop_gravity, ref_n))
+            pairs["rnea"].append((loop_rnea, ref_n))
+        (ours_static, *ref_s), (ours_rnea, *ref_r) = _rates(pairs["static"]), _rates(pairs["rnea"])
+        ref_static = ref_s[0] if ref_s else float("nan")
+        ref_rnea = ref_r[0] if ref_r else float("nan")
         rows.append(dict(section="dynamics", case="static_torques", size=size, ours_per_s=ours_static,
                          reference="pinocchio computeGeneralizedGravity loop", reference_per_s=ref_static,
                          ratio=ours_static / ref_static))

@@ -167,7 +167,8 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
     no two moved points share a segment) each try a move of ``step_rad``, ``step_rad`` / 4 or
     ``step_rad`` / 16 against the (forward) finite-difference gradient of the cost of their two
     segments (exact closed form), and keep the longest one that lowers that cost while both
-    segments stay certified valid motions. The total cost therefore never rises. ``window``:
+    segments stay certified valid motions (a point is tried again only once it or a neighbour has
+    moved: the same result as trying every point). The total cost therefore never rises. ``window``:
     (k,) bool, the points allowed to move (default all interior ones). Returns (path, moves kept).
     """
     P = np.array(path, dtype=float, copy=True)
@@ -183,27 +184,44 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
     pw = pair_weights(problem.arm.gravity_coefficients(), problem.torque_weight)
     lw = float(problem.length_weight)
     kept = 0
+    # A point is tried again only once it or a neighbour has moved: its trials read nothing else, so an
+    # unchanged neighbourhood would give the same trials and the same verdicts (the result is the same as
+    # trying every point every round; most stop moving after a few rounds).
+    stale = free.copy()
+    parity_of = np.arange(k) % 2
     for _ in range(rounds):
         moved_round = 0
         for parity in (0, 1):
-            idx = np.flatnonzero(free & (np.arange(k) % 2 == parity))
+            idx = np.flatnonzero(stale & (parity_of == parity))
             if idx.size == 0:
                 continue
+            stale[idx] = False
             trial = np.empty((idx.size, len(steps), n))
             better = np.zeros((idx.size, len(steps)), dtype=np.bool_)
             _relax_trials(P, idx, lo, hi, steps, pw, lw, FD_STEP_RAD, trial, better)
-            i, j = np.nonzero(better)
-            if i.size == 0:
+            # the longest step that lowers the cost and keeps both segments valid: the steps are checked
+            # longest first, a point's next one only where the longer one failed
+            first = np.full(idx.size, -1)
+            todo = better.copy()
+            while True:
+                i = np.flatnonzero(todo.any(axis=1) & (first < 0))
+                if i.size == 0:
+                    break
+                j = np.argmax(todo[i], axis=1)
+                todo[i, j] = False
+                ti = trial[i, j]
+                v = np.asarray(problem.motion_valid(np.concatenate([P[idx[i] - 1], ti]),
+                                                    np.concatenate([ti, P[idx[i] + 1]])), dtype=bool)
+                ok = v[:i.size] & v[i.size:]
+                first[i[ok]] = j[ok]
+            sel = np.flatnonzero(first >= 0)
+            if sel.size == 0:
                 continue
-            ok = np.zeros(better.shape, dtype=bool)
-            ti = trial[i, j]
-            v = np.asarray(problem.motion_valid(np.concatenate([P[idx[i] - 1], ti]),
-                                                np.concatenate([ti, P[idx[i] + 1]])), dtype=bool)
-            ok[i, j] = v[:i.size] & v[i.size:]
-            has = ok.any(axis=1)
-            first = np.argmax(ok, axis=1)  # the longest accepted step
-            sel = np.flatnonzero(has)
-            P[idx[sel]] = trial[sel, first[sel]]
+            moved = idx[sel]
+            P[moved] = trial[sel, first[sel]]
+            stale[moved - 1] = stale[moved + 1] = True
+            stale[moved] = True
+            stale &= free
             moved_round += int(sel.size)
         kept += moved_round
         if moved_round == 0:
