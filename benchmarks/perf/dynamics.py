@@ -15,24 +15,28 @@ from benchmarks.scenarios import load_scenario
 from dynamics.arm import PlanarArm
 
 
-def _rates(fns: list[tuple[Callable[[], object], int]], min_time_s: float = 0.2) -> list[float]:
-    """Configurations per second of each ``fn`` (which handles ``count`` configurations), best of repeats.
+def _rates(fns: list[tuple[Callable[[], object], int]], min_time_s: float = 0.2, turn_s: float = 0.02) -> list[float]:
+    """Configurations per second of each ``fn`` (which handles ``count`` configurations), best of its calls.
 
-    The functions take turns, round after round, until each has run ``min_time_s`` and 3 times: a
-    ratio of two of them is then measured in the same phases of a shared machine (this VM's speed
-    changes by up to 2x from minute to minute), not one before the other.
+    The functions take turns, round after round, until each has run ``min_time_s`` in all and every one
+    3 turns; a turn calls its function again and again for ``turn_s``. A ratio of two of them is then
+    measured in the same phases of a shared machine (this VM's speed changes by up to 2x from minute to
+    minute), not one before the other, and a fast function gets as many calls as a slow one gets time.
     """
     best = [np.inf] * len(fns)
     total = [0.0] * len(fns)
-    reps = 0
-    while min(total) < min_time_s or reps < 3:
+    turns = 0
+    while min(total) < min_time_s or turns < 3:
         for i, (fn, _) in enumerate(fns):
-            t0 = time.perf_counter()
-            fn()
-            dt = time.perf_counter() - t0
-            best[i] = min(best[i], dt)
-            total[i] += dt
-        reps += 1
+            spent = 0.0
+            while spent < turn_s or spent == 0.0:
+                t0 = time.perf_counter()
+                fn()
+                dt = time.perf_counter() - t0
+                best[i] = min(best[i], dt)
+                spent += dt
+            total[i] += spent
+        turns += 1
     return [count / b for (_, count), b in zip(fns, best, strict=True)]
 
 
