@@ -21,7 +21,9 @@ def _rates(fns: list[tuple[Callable[[], object], int]], min_time_s: float = 0.2,
     The functions take turns, round after round, until each has run ``min_time_s`` in all and every one
     3 turns; a turn calls its function again and again for ``turn_s``. A ratio of two of them is then
     measured in the same phases of a shared machine (this VM's speed changes by up to 2x from minute to
-    minute), not one before the other, and a fast function gets as many calls as a slow one gets time.
+    minute), not one before the other, and a fast function gets as many calls as a slow one gets time
+    (``grid._interleaved_best`` times one call per turn, after a garbage collection: right for runs of
+    seconds, not for the 10 us of a 10^3 batch).
     """
     best = [np.inf] * len(fns)
     total = [0.0] * len(fns)
@@ -38,6 +40,15 @@ def _rates(fns: list[tuple[Callable[[], object], int]], min_time_s: float = 0.2,
             total[i] += spent
         turns += 1
     return [count / b for (_, count), b in zip(fns, best, strict=True)]
+
+
+def _against(ours: Callable[[], object], size: int, ref: Callable[[], object] | None,
+             ref_n: int) -> tuple[float, float]:
+    """(ours, reference) configurations per second, measured interleaved; the reference nan without one."""
+    if ref is None:
+        return _rates([(ours, size)])[0], float("nan")
+    a, b = _rates([(ours, size), (ref, ref_n)])
+    return a, b
 
 
 def pinocchio_model(arm: PlanarArm):
@@ -83,15 +94,9 @@ def perf_dynamics(quick: bool = False) -> list[dict]:
 
     for size in sizes:
         q, qd, qdd = (rng.uniform(-np.pi, np.pi, (size, arm.n)) for _ in range(3))
-        # each of ours interleaved with its reference (see _rates)
-        pairs = {"static": [(lambda q=q: arm.static_torques(q), size)],
-                 "rnea": [(lambda q=q, qd=qd, qdd=qdd: arm.inverse_dynamics(q, qd, qdd), size)]}
-        if pin is not None:
-            pairs["static"].append((loop_gravity, ref_n))
-            pairs["rnea"].append((loop_rnea, ref_n))
-        (ours_static, *ref_s), (ours_rnea, *ref_r) = _rates(pairs["static"]), _rates(pairs["rnea"])
-        ref_static = ref_s[0] if ref_s else float("nan")
-        ref_rnea = ref_r[0] if ref_r else float("nan")
+        ours_static, ref_static = _against(lambda q=q: arm.static_torques(q), size, loop_gravity, ref_n)
+        ours_rnea, ref_rnea = _against(lambda q=q, qd=qd, qdd=qdd: arm.inverse_dynamics(q, qd, qdd), size,
+                                       loop_rnea, ref_n)
         rows.append(dict(section="dynamics", case="static_torques", size=size, ours_per_s=ours_static,
                          reference="pinocchio computeGeneralizedGravity loop", reference_per_s=ref_static,
                          ratio=ours_static / ref_static))

@@ -219,8 +219,7 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
                 continue
             moved = idx[sel]
             P[moved] = trial[sel, first[sel]]
-            stale[moved - 1] = stale[moved + 1] = True
-            stale[moved] = True
+            stale[moved - 1] = stale[moved] = stale[moved + 1] = True
             stale &= free
             moved_round += int(sel.size)
         kept += moved_round
