@@ -143,7 +143,7 @@ def poly_cos_array(x: np.ndarray, out: np.ndarray) -> np.ndarray:  # pragma: no 
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline="always")
 def static_torques_row(q: np.ndarray, k: np.ndarray, out: np.ndarray) -> np.ndarray:  # pragma: no cover
     """The static torques of one configuration q (n,) into out (n,), N·m, for compiled callers.
 

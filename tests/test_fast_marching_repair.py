@@ -164,16 +164,19 @@ def _elastic_band_every_point(problem, path, step, rounds):
     return P, kept
 
 
-@pytest.mark.parametrize("name", ["two-link", "thesis-lift"])
-def test_relax_skipping_settled_points_equals_trying_every_point(name):
-    """relax_path tries a point again only once it or a neighbour moved; the plain rule tries all, every round."""
+@pytest.mark.parametrize("compiled", [True, False])
+@pytest.mark.parametrize("name", ["two-link", "thesis-lift", "shelf"])
+def test_relax_skipping_settled_points_equals_trying_every_point(name, compiled):
+    """relax_path tries a point again only once it or a neighbour moved; the plain rule tries all, every round.
+    Both of its forms: the rounds in one compiled loop (the stock check) and batched through motion_valid."""
     p = load_scenario(name)
     path = get_planner("fast_marching", resolution_deg=10, relax_rounds=0).plan(p).waypoints
     step = 0.125 * 10 * D2R
-    out, kept = relax_path(p, path, step, rounds=6)
+    out, kept = relax_path(p, path, step, rounds=6, compiled=compiled)
     ref, ref_kept = _elastic_band_every_point(p, path, step, 6)
     assert kept == ref_kept and kept > len(path)  # points keep moving for several rounds
     np.testing.assert_allclose(out, ref, rtol=0, atol=1e-12)
+    assert p.path_valid(out)  # every kept move is two certified segments: the certified path stays so
 
 
 def test_compiled_descent_direction_points_down_a_distance_field():
@@ -186,7 +189,7 @@ def test_compiled_descent_direction_points_down_a_distance_field():
     valid = np.ones(u.size, dtype=np.bool_)
     strides = np.array([shape[1], 1], dtype=np.int64)
     rng = np.random.default_rng(3)
-    ws = [np.empty(2, np.int64), np.empty(2), np.empty(2), np.empty(2), np.empty(2)]
+    ws = [np.empty(2, np.int64), np.empty(2), np.empty(2, np.int64), np.empty(2), np.empty(2)]
     hits = np.zeros(1, dtype=np.int64)
     for _ in range(50):
         q = rng.uniform([0.1, 0.1], (shape - 2) * h)
@@ -194,7 +197,7 @@ def test_compiled_descent_direction_points_down_a_distance_field():
         if r < 6 * h:
             continue
         out = np.empty(2)
-        assert interp_direction(u, valid, shape, strides, np.zeros(2), h, q, ws[0], ws[1], ws[2], ws[3], out, hits)
+        assert interp_direction(u, valid, shape, strides, np.zeros(2), h, q, *ws, out, hits)
         assert np.linalg.norm(out) == pytest.approx(1.0, rel=1e-12)
         assert np.dot(out, -(q - g) / r) >= math.cos(3 * h / r)
     assert hits[0] == 0

@@ -33,8 +33,8 @@ def _oracle(phi, speed, valid, h, order, narrow=0.0):
 
 
 def _random_case(rng, trial):
-    n = int(rng.integers(1, 4))
-    shape = tuple(int(m) for m in rng.integers(3, 22 if n == 3 else 40, size=n))
+    n = int(rng.integers(1, 5))
+    shape = tuple(int(m) for m in rng.integers(3, {3: 22, 4: 9}.get(n, 40), size=n))
     h = float(rng.uniform(0.01, 1.0))
     axes = [np.arange(m) * h for m in shape]
     Q = np.meshgrid(*axes, indexing="ij")
@@ -69,7 +69,7 @@ def test_the_kernel_equals_scikit_fmm_bit_for_bit_on_random_grids():
             assert np.array_equal(t[np.isfinite(t)], ref[np.isfinite(ref)])  # the same floats
             compared += 1
     assert compared >= 150 and errors < 60
-    assert dims == {1, 2, 3}  # the march's two update paths: 3-D inlined, any other dimension a call
+    assert dims == {1, 2, 3, 4}  # the march's two update paths: up to 3-D inlined, 4-D a call
 
 
 def test_the_kernel_equals_scikit_fmm_with_a_narrow_band():
@@ -107,8 +107,12 @@ def test_the_early_stop_freezes_the_watched_nodes_and_changes_no_frozen_value():
         fin = np.isfinite(t)
         assert np.all(fin.reshape(-1)[watch])  # every watched node is frozen ...
         assert np.array_equal(t[fin], full[fin])  # ... and every frozen value is the unbounded run's
-        # it stopped at the last watched node's tie group: nothing frozen lies above the watched maximum
-        assert t[fin].max() <= full.reshape(-1)[watch].max()
+        # it stopped at the tie group of the watched node frozen last, no later: the same nodes as the run
+        # watching that node alone (the frozen values need not stay below the watched ones': order 2 is not
+        # monotone, and a 4-D case here froze a node of 1.148 before a watched one of 0.936)
+        alone = [fk.travel_time(phi, speed, valid, h, 2, watch=np.array([w]))[0] for w in watch]
+        last = int(np.argmax([np.isfinite(a).sum() for a in alone]))
+        assert np.array_equal(fin, np.isfinite(alone[last]))
     assert checked >= 10
     # a watch of masked nodes only never stops the march
     phi, speed, valid, h = _random_case(np.random.default_rng(1), 0)

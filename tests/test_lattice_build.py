@@ -157,3 +157,16 @@ def test_pending_edges_checked_from_node_margins_equal_the_per_edge_check(name, 
     assert fast.stats["edges_dense_checked"] == plain.stats["edges_dense_checked"] > 1000
     assert fast.stats["edges_dense_valid"] == plain.stats["edges_dense_valid"]
     assert np.array_equal(fast.edge_bits, plain.edge_bits)
+
+
+def test_range_configs_equal_numpys_unravel_of_the_grid():
+    """The odometer walk of a run of nodes gives the floats of q_lo + k h with k from numpy's unravel_index."""
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 3, 4):
+        shape = tuple(int(m) for m in rng.integers(2, 9, size=n))
+        N = int(np.prod(shape))
+        q_lo, h = rng.uniform(-3, 0, size=n), float(rng.uniform(0.01, 0.2))
+        a = int(rng.integers(0, N - 1))
+        b = int(rng.integers(a + 1, N + 1))
+        ref = q_lo + np.stack(np.unravel_index(np.arange(a, b), shape), axis=-1) * h
+        assert np.array_equal(lattice.range_configs(a, b, shape, q_lo, h), ref)

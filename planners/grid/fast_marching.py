@@ -93,7 +93,7 @@ from typing import Any
 import numpy as np
 
 from planners.base import Budget, Plan, Planner, PlannerOptions, PlanStatus, register_planner
-from planners.grid.lattice import NODE_CHUNK, build_threads, check_grid_memory, lattice_shape, map_chunks
+from planners.grid.lattice import NODE_CHUNK, build_threads, check_grid_memory, lattice_shape, map_chunks, range_configs
 from planners.grid.path_repair import relax_path, repair_path, supports_repair
 from planners.problem import Problem
 
@@ -215,7 +215,7 @@ def evaluate_nodes(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h
         if deadline is not None and time.perf_counter() > deadline:
             raise TimeoutError
         b = min(a + NODE_CHUNK, N)
-        q = q_lo + np.stack(np.unravel_index(np.arange(a, b), shape), axis=-1) * h
+        q = range_configs(a, b, shape, q_lo, h)
         if own:
             tau = problem.arm.static_torques(q)
             clear = problem.link_clearances(q, depth=False) if problem.obstacles else None
@@ -534,9 +534,11 @@ class FastMarchingPlanner(Planner):
         stats["relax_moves"] = 0
         if o.relax_rounds > 0 and time.perf_counter() < deadline:
             t2 = time.perf_counter()
+            # every kept move is two certified segments in place of two (relax_path), so the certified
+            # path stays certified without checking it again
             relaxed, moves = relax_path(problem, path, RELAX_STEP * h, o.relax_rounds)
             stats["relax_time_s"] = time.perf_counter() - t2
-            if moves and problem.path_valid(relaxed):
+            if moves:
                 path, stats["relax_moves"] = relaxed, moves
         cost = problem.path_static_cost_exact(path)
         stats["descent_points"] = len(path)

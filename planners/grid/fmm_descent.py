@@ -42,27 +42,29 @@ def _cell(q, q_lo, h, shape, k0, t):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _corner(c, k0, t, shape, strides, n):  # pragma: no cover - compiled
-    """Flat index and weight of corner c (bit a of c, most significant first, is axis a's offset)."""
+def _corner(c, k0, t, shape, strides, n, kc):  # pragma: no cover - compiled
+    """Flat index and weight of corner c (bit a of c, most significant first, is axis a's offset); its
+    coordinates into kc (n,)."""
     idx = 0
     w = 1.0
     for a in range(n):
         b = (c >> (n - 1 - a)) & 1
         k = min(k0[a] + b, shape[a] - 1)
+        kc[a] = k
         idx += k * strides[a]
         w *= t[a] if b == 1 else 1.0 - t[a]
     return idx, w
 
 
 @njit(cache=True, nogil=True)
-def interp_value(u, valid, shape, strides, q_lo, h, q, k0, t, hits):  # pragma: no cover - compiled
+def interp_value(u, valid, shape, strides, q_lo, h, q, k0, t, kc, hits):  # pragma: no cover - compiled
     """u at q (inf if no corner is finite); hits[0] += touched valid nodes with u = inf."""
     n = q.shape[0]
     _cell(q, q_lo, h, shape, k0, t)
     num = 0.0
     den = 0.0
     for c in range(1 << n):
-        idx, w = _corner(c, k0, t, shape, strides, n)
+        idx, w = _corner(c, k0, t, shape, strides, n, kc)
         v = u[idx]
         if math.isfinite(v):
             num += (w + 1e-12) * v
@@ -75,11 +77,12 @@ def interp_value(u, valid, shape, strides, q_lo, h, q, k0, t, hits):  # pragma: 
 
 
 @njit(cache=True, nogil=True)
-def _node_gradient(u, valid, shape, strides, h, idx, g, hits):  # pragma: no cover - compiled
+def _node_gradient(u, valid, shape, strides, h, idx, kc, g, hits):  # pragma: no cover - compiled
+    """Finite-difference gradient g (n,) of u at node idx, of coordinates kc (see the module docstring)."""
     n = shape.shape[0]
     u0 = u[idx]
     for a in range(n):
-        k = (idx // strides[a]) % shape[a]
+        k = kc[a]
         up = np.nan
         dn = np.nan
         if k + 1 < shape[a]:
@@ -103,7 +106,7 @@ def _node_gradient(u, valid, shape, strides, h, idx, g, hits):  # pragma: no cov
 
 
 @njit(cache=True, nogil=True)
-def interp_direction(u, valid, shape, strides, q_lo, h, q, k0, t, g, acc, out, hits):  # pragma: no cover
+def interp_direction(u, valid, shape, strides, q_lo, h, q, k0, t, kc, g, acc, out, hits):  # pragma: no cover
     """The unit descent direction -grad u / |grad u| at q into ``out``; False where undefined."""
     n = q.shape[0]
     _cell(q, q_lo, h, shape, k0, t)
@@ -111,12 +114,12 @@ def interp_direction(u, valid, shape, strides, q_lo, h, q, k0, t, g, acc, out, h
         acc[a] = 0.0
     den = 0.0
     for c in range(1 << n):
-        idx, w = _corner(c, k0, t, shape, strides, n)
+        idx, w = _corner(c, k0, t, shape, strides, n, kc)
         if not math.isfinite(u[idx]):
             if valid[idx]:
                 hits[0] += 1
             continue
-        _node_gradient(u, valid, shape, strides, h, idx, g, hits)
+        _node_gradient(u, valid, shape, strides, h, idx, kc, g, hits)
         for a in range(n):
             acc[a] += (w + 1e-12) * g[a]
         den += w + 1e-12
@@ -148,6 +151,7 @@ def descend_kernel(u, valid, shape, q_lo, h, start, goal, lo, hi, step, max_step
         strides[a] = s
         s *= shape[a]
     k0 = np.empty(n, np.int64)
+    kc = np.empty(n, np.int64)
     t = np.empty(n)
     g = np.empty(n)
     acc = np.empty(n)
@@ -159,7 +163,7 @@ def descend_kernel(u, valid, shape, q_lo, h, start, goal, lo, hi, step, max_step
     for a in range(n):
         pts[0, a] = q[a]
     m = 1
-    u_cur = interp_value(u, valid, shape, strides, q_lo, h, q, k0, t, hits)
+    u_cur = interp_value(u, valid, shape, strides, q_lo, h, q, k0, t, kc, hits)
     for _it in range(max_steps):
         dist = 0.0
         for a in range(n):
@@ -167,7 +171,7 @@ def descend_kernel(u, valid, shape, q_lo, h, start, goal, lo, hi, step, max_step
         dist = math.sqrt(dist)
         if dist <= 1.5 * h:
             break
-        if not interp_direction(u, valid, shape, strides, q_lo, h, q, k0, t, g, acc, d1, hits):
+        if not interp_direction(u, valid, shape, strides, q_lo, h, q, k0, t, kc, g, acc, d1, hits):
             return NO_GRADIENT, m
         near = dist <= 4.0 * h
         s_ = step
@@ -176,10 +180,10 @@ def descend_kernel(u, valid, shape, q_lo, h, start, goal, lo, hi, step, max_step
         for _ in range(5):
             for a in range(n):
                 mid[a] = min(max(q[a] + 0.5 * s_ * d1[a], lo[a]), hi[a])
-            ok2 = interp_direction(u, valid, shape, strides, q_lo, h, mid, k0, t, g, acc, d2, hits)
+            ok2 = interp_direction(u, valid, shape, strides, q_lo, h, mid, k0, t, kc, g, acc, d2, hits)
             for a in range(n):
                 qn[a] = min(max(q[a] + s_ * (d2[a] if ok2 else d1[a]), lo[a]), hi[a])
-            u_new = interp_value(u, valid, shape, strides, q_lo, h, qn, k0, t, hits)
+            u_new = interp_value(u, valid, shape, strides, q_lo, h, qn, k0, t, kc, hits)
             if math.isfinite(u_new) and (not near or u_new < u_cur):
                 moved = True
                 break

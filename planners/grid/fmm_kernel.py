@@ -391,9 +391,11 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
                             continue
                     elif fl != NARROW and fl != FAR:
                         continue
-                    # the update of the neighbour, or of the node behind it: 3-D inlined, once; any
-                    # other dimension a call (two inlined copies spill registers: 1.6x slower)
-                    if n == 3:  # :func:`_update`'s rule, written out (through a shared inline helper: 1.6x slower)
+                    # the update of the neighbour, or of the node behind it: up to 3-D inlined, once; more
+                    # dimensions a call (two inlined copies spill registers: 1.6x slower). Below 3-D the
+                    # missing strides are 0: that "neighbour" is the node itself, never frozen when updated,
+                    # so the axis adds nothing and the sums are :func:`_solve`'s, bit for bit
+                    if n <= 3:  # :func:`_update`'s rule, written out (through a shared inline helper: 1.6x slower)
                         v = _solve3(na, order, speed, t, flag, s0, s1, s2, idx2)
                         if not (v == v or order == 1):
                             v = _redo(na, order, speed, t, flag, shift, idx2)

@@ -670,7 +670,7 @@ def step_coords(coord, shape):  # pragma: no cover - compiled
         coord[a] += 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _coords_of(v, shape, reach, coord):  # pragma: no cover - compiled
     """C-order coordinates of node v into coord; whether every coordinate is ``reach`` from the faces."""
     r = v
@@ -684,7 +684,7 @@ def _coords_of(v, shape, reach, coord):  # pragma: no cover - compiled
     return interior
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _inside(coord, steps, d, shape):  # pragma: no cover - compiled
     """Whether the node at coord + steps[d] lies in the grid."""
     ok = True
@@ -774,6 +774,13 @@ def _store_quantized(dest: np.ndarray, idx: slice | np.ndarray, x: np.ndarray, q
 
 
 # ----------------------------------------------------------------------------- compiled helpers
+
+
+def range_configs(start: int, stop: int, shape: tuple[int, ...], q_lo: np.ndarray, h: float) -> np.ndarray:
+    """Configurations (stop - start, n), rad, of the nodes start .. stop - 1 of the C-order grid q_lo + k h
+    of ``shape`` (:func:`_node_configs`: the floats of q_lo + k h, without numpy's unravel_index)."""
+    return _node_configs(np.arange(start, stop, dtype=np.int64), np.asarray(shape, dtype=np.int64),
+                         np.ascontiguousarray(q_lo, dtype=np.float64), float(h), np.empty((stop - start, len(shape))))
 
 
 @njit(cache=True, nogil=True)

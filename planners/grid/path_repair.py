@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 
 from planners.problem import Problem
+from planners.problem.motion import VALID, ValidityData, certify_from_ends, certify_scratch, margin_rows, stock_margins
 from planners.problem.static_cost import pair_weights, segment_cost
 
 FD_STEP_RAD = 1e-6  # central differences of the margin: smooth pieces, errors ~1e-12 in G
@@ -159,8 +160,17 @@ def repair_path(problem: Problem, path: np.ndarray, max_rounds: int = 10) -> Rep
                         f"{int((~ok).sum())} segments still invalid after {max_rounds} rounds of local repair")
 
 
+def _stock_validity(problem: Problem) -> ValidityData | None:
+    """The problem's packed validity when its certified check is the stock compiled one (its own
+    ``motion_valid`` and validity data, stock obstacles only), else None."""
+    own = all(getattr(type(problem), m) is getattr(Problem, m)
+              for m in ("motion_valid", "motion_verdicts", "validity_data"))
+    vd = problem.validity_data() if own else None
+    return vd if vd is not None and vd.compiled else None
+
+
 def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int = 30,
-               window: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+               window: np.ndarray | None = None, compiled: bool | None = None) -> tuple[np.ndarray, int]:
     """Lower the exact static cost of ``path`` by moving interior points, each move checked.
 
     An elastic band: in alternate half-rounds the even, then the odd interior points (so that
@@ -170,6 +180,12 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
     segments stay certified valid motions (a point is tried again only once it or a neighbour has
     moved: the same result as trying every point). The total cost therefore never rises. ``window``:
     (k,) bool, the points allowed to move (default all interior ones). Returns (path, moves kept).
+
+    Every kept move replaces the point's two segments by two that ``problem.motion_valid`` certifies,
+    so a path whose segments were all certified stays so. With the stock compiled check the rounds
+    run in one compiled loop (:func:`_relax_compiled`, the same result bit for bit; two-link at 2 deg,
+    10 rounds: 2.3 -> 1.0 ms); otherwise, or with ``compiled = False``, batched through
+    ``problem.motion_valid``.
     """
     P = np.array(path, dtype=float, copy=True)
     k, n = P.shape
@@ -183,6 +199,11 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
     steps = np.array([step_rad, step_rad / 4, step_rad / 16])
     pw = pair_weights(problem.arm.gravity_coefficients(), problem.torque_weight)
     lw = float(problem.length_weight)
+    vd = _stock_validity(problem) if compiled is not False else None
+    if vd is not None:
+        kept = _relax_compiled(P, free, lo, hi, steps, pw, lw, FD_STEP_RAD, int(rounds), vd.consts, vd.kabs,
+                               vd.tol_m, vd.tol_nm)
+        return P, int(kept)
     kept = 0
     # A point is tried again only once it or a neighbour has moved: its trials read nothing else, so an
     # unchanged neighbourhood would give the same trials and the same verdicts (the result is the same as
@@ -228,50 +249,177 @@ def relax_path(problem: Problem, path: np.ndarray, step_rad: float, rounds: int 
     return P, kept
 
 
+@njit(cache=True, inline="always")
+def _load_segments(P, i, qa, qb):  # pragma: no cover - compiled
+    """qa, qb (2n,) = point P[i]'s two segments [P[i-1], P[i]], [P[i], P[i+1]]."""
+    n = P.shape[1]
+    for a in range(n):
+        qa[a] = P[i - 1, a]
+        qa[n + a] = P[i, a]
+        qb[a] = P[i, a]
+        qb[n + a] = P[i + 1, a]
+
+
+@njit(cache=True, inline="always")
+def _point_gradient(P, i, pw, lw, fd, c0, qa, qb, g):  # pragma: no cover - compiled
+    """The forward-difference gradient g (n,) of the exact cost of point P[i]'s two segments, whose cost
+    is c0; returns its norm. Leaves qa, qb (2n,) = the two segments (:func:`_load_segments`)."""
+    n = P.shape[1]
+    _load_segments(P, i, qa, qb)
+    gn = 0.0
+    for a in range(n):  # forward differences: 2n segment costs, not 4n
+        x = P[i, a]
+        qa[n + a] = x + fd
+        qb[a] = x + fd
+        cp = segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb)
+        qa[n + a] = x
+        qb[a] = x
+        g[a] = (cp - c0) / fd
+        gn += g[a] * g[a]
+    return np.sqrt(gn)
+
+
+@njit(cache=True, inline="always")
+def _trial_point(P, i, step, g, gn, lo, hi, pw, lw, qa, qb, out):  # pragma: no cover - compiled
+    """P[i] moved by ``step`` against the unit gradient g / gn, clipped to the bounds, into out (n,);
+    returns the exact costs of its two segments there (qa, qb as :func:`_point_gradient` left them)."""
+    n = P.shape[1]
+    for a in range(n):
+        x = P[i, a] - step * g[a] / gn if gn > 0 else P[i, a]
+        x = min(max(x, lo[a]), hi[a])
+        out[a] = x
+        qa[n + a] = x
+        qb[a] = x
+    ca = segment_cost(pw, lw, qa)
+    cb = segment_cost(pw, lw, qb)
+    for a in range(n):
+        qa[n + a] = P[i, a]
+        qb[a] = P[i, a]
+    return ca, cb
+
+
+@njit(cache=True, inline="always")
+def _point_trials(P, i, lo, hi, steps, pw, lw, fd, qa, qb, g, trial, better):  # pragma: no cover - compiled
+    """Point P[i]'s trial moves (steps along minus the finite-difference gradient of the exact cost of its
+    two segments, clipped to the bounds) into trial (s, n), and which lower that cost into better (s,);
+    qa, qb (2n,), g (n,) work arrays."""
+    _load_segments(P, i, qa, qb)
+    c0 = segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb)
+    gn = _point_gradient(P, i, pw, lw, fd, c0, qa, qb, g)
+    for s in range(steps.shape[0]):
+        ca, cb = _trial_point(P, i, steps[s], g, gn, lo, hi, pw, lw, qa, qb, trial[s])
+        better[s] = gn > 0 and ca + cb < c0
+
+
 @njit(cache=True, nogil=True)
 def _relax_trials(P, idx, lo, hi, steps, pw, lw, fd, trial, better):  # pragma: no cover - compiled
-    """For each point P[idx[r]]: its trial moves (steps along minus the finite-difference gradient of
-    the exact cost of its two segments, clipped to the bounds) into trial[r], and which lower that cost."""
+    """:func:`_point_trials` of each point P[idx[r]] into trial[r] (s, n) and better[r] (s,)."""
     n = P.shape[1]
     qa = np.empty(2 * n)
     qb = np.empty(2 * n)
     g = np.empty(n)
     for r in range(idx.shape[0]):
-        i = idx[r]
+        _point_trials(P, idx[r], lo, hi, steps, pw, lw, fd, qa, qb, g, trial[r], better[r])
+
+
+@njit(cache=True, nogil=True)
+def _relax_compiled(P, free, lo, hi, steps, pw, lw, fd, rounds, c, kabs, tol_m, tol_nm):  # pragma: no cover
+    """:func:`relax_path`'s rounds in one compiled loop, for a problem whose certified check is the stock
+    compiled one (:class:`planners.problem.motion.ValidityData` ``compiled``, its ``consts`` c); moves P
+    in place, returns the moves kept.
+
+    The same moves, bit for bit, as the batched rounds: a half-round's points share no segment, so a
+    point's trials read nothing another point of its parity moves, and taking each point's move at once
+    equals taking them all at the end; a step's cost is computed only when the longer ones failed (the
+    kept step is the first that lowers the cost and is valid either way), and the cost of the point's
+    two segments comes from the segment costs kept beside the path (the same floats); each segment's
+    verdict is :func:`certify_from_ends` of the margins of its ends, those of the path's points kept
+    beside it (a moved point takes its trial's).
+    """
+    k, tau_max, lengths, circles, boxes, floors, radius = c
+    m, n = P.shape
+    ns = steps.shape[0]
+    TM = np.empty((m, n))
+    CM = np.empty((m, n))
+    OK = np.empty(m, np.uint8)
+    margin_rows(c, P, TM, CM, OK)
+    wa = np.empty(2 * n)
+    wb = np.empty(2 * n)
+    g = np.empty(n)
+    segc = np.empty(m - 1)  # the exact cost of every segment, kept up to date
+    for i in range(m - 1):
         for a in range(n):
-            qa[a] = P[i - 1, a]
-            qa[n + a] = P[i, a]
-            qb[a] = P[i, a]
-            qb[n + a] = P[i + 1, a]
-        c0 = segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb)
-        gn = 0.0
-        for a in range(n):  # forward differences: 2n segment costs, not 4n
-            x = P[i, a]
-            qa[n + a] = x + fd
-            qb[a] = x + fd
-            cp = segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb)
-            qa[n + a] = x
-            qb[a] = x
-            g[a] = (cp - c0) / fd
-            gn += g[a] * g[a]
-        gn = np.sqrt(gn)
-        for s in range(steps.shape[0]):
-            for a in range(n):
-                x = P[i, a] - steps[s] * g[a] / gn if gn > 0 else P[i, a]
-                x = min(max(x, lo[a]), hi[a])
-                trial[r, s, a] = x
-                qa[n + a] = x
-                qb[a] = x
-            better[r, s] = gn > 0 and segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb) < c0
-            for a in range(n):
-                qa[n + a] = P[i, a]
-                qb[a] = P[i, a]
+            wa[a] = P[i, a]
+            wa[n + a] = P[i + 1, a]
+        segc[i] = segment_cost(pw, lw, wa)
+    qt = np.empty(n)  # the trial point, its neighbours, and the trial's margins
+    pa = np.empty(n)
+    pb = np.empty(n)
+    ttm = np.empty(n)
+    tcm = np.empty(n)
+    TT = np.empty((1, n))
+    CT = np.empty((1, n))
+    V, S, ST, pos, q, tm, cm = certify_scratch(n)
+    w = np.empty(1)
+    stale = free.copy()
+    kept = 0
+    for _ in range(rounds):
+        moved_round = 0
+        for parity in range(2):
+            for i in range(2 - parity, m - 1, 2):  # even points, then odd ones
+                if not stale[i]:
+                    continue
+                stale[i] = False
+                c0 = segc[i - 1] + segc[i]
+                gn = _point_gradient(P, i, pw, lw, fd, c0, wa, wb, g)
+                if not gn > 0:
+                    continue
+                for a in range(n):
+                    pa[a] = P[i - 1, a]
+                    pb[a] = P[i + 1, a]
+                for s in range(ns):  # the longest step that lowers the cost and keeps both segments valid
+                    ca, cb = _trial_point(P, i, steps[s], g, gn, lo, hi, pw, lw, wa, wb, qt)
+                    if not ca + cb < c0:
+                        continue
+                    ok = stock_margins(k, tau_max, lengths, circles, boxes, floors, radius, qt, pos, ttm, tcm)
+                    for a in range(n):
+                        TT[0, a] = ttm[a]
+                        CT[0, a] = tcm[a]
+                    if certify_from_ends(k, tau_max, lengths, circles, boxes, floors, radius, kabs, lo, hi, pa, qt,
+                                         TM, CM, i - 1, OK[i - 1] != 0, TT, CT, 0, ok, tol_m, tol_nm, w,
+                                         V, S, ST, pos, q, tm, cm) != VALID:
+                        continue
+                    if certify_from_ends(k, tau_max, lengths, circles, boxes, floors, radius, kabs, lo, hi, qt, pb,
+                                         TT, CT, 0, ok, TM, CM, i + 1, OK[i + 1] != 0, tol_m, tol_nm, w,
+                                         V, S, ST, pos, q, tm, cm) != VALID:
+                        continue
+                    for a in range(n):
+                        P[i, a] = qt[a]
+                        TM[i, a] = ttm[a]
+                        CM[i, a] = tcm[a]
+                    OK[i] = 1 if ok else 0
+                    segc[i - 1] = ca
+                    segc[i] = cb
+                    stale[i - 1] = free[i - 1]
+                    stale[i] = True
+                    stale[i + 1] = free[i + 1]
+                    moved_round += 1
+                    break
+        kept += moved_round
+        if moved_round == 0:
+            break
+    return kept
 
 
 def warmup() -> None:
-    """Compile (or load from numba's cache) the relaxation's trial kernel, for n = 2 and 3."""
+    """Compile (or load from numba's cache) the relaxation's kernels, for n = 2 and 3."""
+    from dynamics.arm import PlanarArm
+
     for n in (2, 3):
         P = np.zeros((3, n))
-        P[2] = 1.0
+        P[2] = 0.1
         _relax_trials(P, np.array([1], dtype=np.int64), np.full(n, -2.0), np.full(n, 2.0), np.array([0.1, 0.01]),
                       np.eye(n), 0.0, FD_STEP_RAD, np.empty((1, 2, n)), np.zeros((1, 2), dtype=np.bool_))
+        p = Problem(arm=PlanarArm([0.5] * n, [1.0] * n), q_min=np.full(n, -2.0), q_max=np.full(n, 2.0),
+                    tau_max=np.full(n, 1e3), start=P[0], goal=P[2])
+        relax_path(p, P, 0.01, rounds=1)

@@ -101,12 +101,18 @@ _REL = 1e-9
 
 
 # ----------------------------------------------------------------------------- one configuration
+#
+# A stock problem's constants travel as the tuple c = (k, tau_max, lengths, circles, boxes, floors,
+# link_radius) (:class:`ValidityData`), but compiled code below takes them apart once per batch and
+# passes the seven as arguments: every array taken out of a tuple inside a compiled function costs a
+# reference-count pair, and the check evaluates configurations by the million (the margins of one
+# two-link configuration: 160 ns read from the tuple, 19 ns from arguments). For the same reason the
+# work arrays are arguments, and rows are copied into them rather than sliced (a view counts too).
 
 
 @njit(cache=True)
-def link_clearance(c, pos, r, l, depth):  # pragma: no cover - compiled
+def link_clearance(circles, boxes, floors, radius, pos, r, l, depth):  # pragma: no cover - compiled
     """Clearance of link l (row r of joint positions ``pos`` (m, n+1, 2)): min distance - link radius, m."""
-    circles, boxes, floors, radius = c[3], c[4], c[5], c[6]
     ax, ay, bx, by = pos[r, l, 0], pos[r, l, 1], pos[r, l + 1, 0], pos[r, l + 1, 1]
     d = np.inf
     for i in range(circles.shape[0]):
@@ -118,43 +124,41 @@ def link_clearance(c, pos, r, l, depth):  # pragma: no cover - compiled
     return d - radius
 
 
-@njit(cache=True)
-def stock_margins(c, q, pos, tm, cm):  # pragma: no cover - compiled
+@njit(cache=True, inline="always")
+def stock_margins(k, tau_max, lengths, circles, boxes, floors, radius, q, pos, tm, cm):  # pragma: no cover
     """Torque margins tm (n,) = tau_max - |tau|, N·m, and link clearances cm (n,), m, of one q (n,).
 
-    ``c`` = (k, tau_max, lengths, circles, boxes, floors, link_radius), see :class:`ValidityData`;
+    The first seven arguments are the constants of :class:`ValidityData` (``consts``, unpacked);
     ``pos`` a (1, n+1, 2) work array. Returns whether q is valid apart from its joint bounds
     (every |tau_j| <= tau_max_j and every clearance > 0, the rule of ``Problem.valid_from``).
     """
     n = q.shape[0]
-    static_torques_row(q, c[0], tm)
-    tau_max = c[1]
+    static_torques_row(q, k, tm)
     ok = True
     for i in range(n):
         tm[i] = tau_max[i] - abs(tm[i])
-        if not (tm[i] >= 0.0):
-            ok = False
-    if c[3].shape[0] + c[4].shape[0] + c[5].shape[0] == 0:
+        ok &= tm[i] >= 0.0
+    if circles.shape[0] + boxes.shape[0] + floors.shape[0] == 0:
         for i in range(n):
             cm[i] = np.inf
-        return ok
-    joint_positions_kernel(q.reshape((1, n)), c[2], pos)
-    for i in range(n):
-        cm[i] = link_clearance(c, pos, 0, i, False)
-        if not (cm[i] > 0.0):
-            ok = False
-    return ok
+    else:
+        joint_positions_kernel(q.reshape((1, n)), lengths, pos)
+        for i in range(n):
+            cm[i] = link_clearance(circles, boxes, floors, radius, pos, 0, i, False)
+            ok &= cm[i] > 0.0
+    return ok  # one return (see valid_row: numba compiles an inlined early return badly)
 
 
 @njit(cache=True, nogil=True)
 def clearance_rows(c, Q, depth, out):  # pragma: no cover - compiled
     """Link clearances (m, n) of the configurations Q (m, n), m; ``depth``: boxes' penetration depth."""
+    _, _, lengths, circles, boxes, floors, radius = c
     m, n = Q.shape
     pos = np.empty((m, n + 1, 2))
-    joint_positions_kernel(Q, c[2], pos)
+    joint_positions_kernel(Q, lengths, pos)
     for r in range(m):
         for i in range(n):
-            out[r, i] = link_clearance(c, pos, r, i, depth)
+            out[r, i] = link_clearance(circles, boxes, floors, radius, pos, r, i, depth)
     return out
 
 
@@ -197,32 +201,40 @@ def valid_rows(lo, hi, tau_max, Q, TAU, CLEAR, has_clear, out):  # pragma: no co
 def certify_motion_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness):
     """The certified check of the motion qa -> qb ((n,) each, rad); see the module docstring.
 
-    Configurations are evaluated by the global ``_margins(c, q, pos, tm, cm) -> bool``, which fills
-    the torque margins tm (N·m) and link clearances cm (m) of q: :func:`stock_margins` in the
-    compiled :func:`certify_motion`; a problem's Python function in :func:`python_certifier`'s copy
-    of this same code. (A global, not an argument: numba cannot cache functions that take
-    functions as arguments.)
+    Configurations are evaluated by the global ``_margins(k, tau_max, lengths, circles, boxes,
+    floors, radius, q, pos, tm, cm) -> bool`` (the constants ``c`` unpacked), which fills the torque
+    margins tm (N·m) and link clearances cm (m) of q: :func:`stock_margins` in the compiled
+    :func:`certify_motion`; a problem's Python function in :func:`python_certifier`'s copy of this
+    same code. (A global, not an argument: numba cannot cache functions that take functions as
+    arguments.)
 
     Args:
-        c: the constants ``_margins`` reads; kabs: |k_j| (n,), N·m; lengths: L_j (n,), m;
-        lo, hi: joint bounds (n,), rad; tol_m, tol_nm: the tolerances, m and N·m.
+        c: the constants ``_margins`` reads (:class:`ValidityData` ``consts``); kabs: |k_j| (n,), N·m;
+        lengths: L_j (n,), m; lo, hi: joint bounds (n,), rad; tol_m, tol_nm: the tolerances, m and N·m.
         witness: (1,) array; receives the witness parameter s in [0, 1] (INVALID, BELOW_TOLERANCE).
 
     Returns:
         VALID, INVALID or BELOW_TOLERANCE.
     """
-    return _certify_with(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness, _scratch(qa.shape[0]))
+    k, tau_max, _, circles, boxes, floors, radius = c
+    V, S, ST, pos, q, tm, cm = _scratch(qa.shape[0])
+    return _certify_with(k, tau_max, lengths, circles, boxes, floors, radius, kabs, lo, hi, qa, qb, tol_m, tol_nm,
+                         witness, V, S, ST, pos, q, tm, cm)
 
 
 def _scratch_py(n):
-    """The work arrays of :func:`_certify_with` for n joints (one set serves any number of motions)."""
-    return (np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty((1, n + 1, 2)), np.empty(_STACK),
-            np.empty(_STACK), np.empty((_STACK, n)), np.empty((_STACK, n)), np.empty((_STACK, n)),
-            np.empty((_STACK, n)), np.empty(n), np.empty(n), np.empty(n))
+    """The work arrays of :func:`_certify_with` for n joints (one set serves any number of motions): V (4, n)
+    the motion's dq and bounds B, C, D per joint; S (STACK, 2) the pending sub-segments [s0, s1]; ST
+    (4, STACK, n) their ends' torque margins and clearances (s0: rows 0, 1; s1: rows 2, 3); pos
+    (1, n+1, 2); q, tm, cm (n,) a configuration and its margins."""
+    return (np.empty((4, n)), np.empty((_STACK, 2)), np.empty((4, _STACK, n)), np.empty((1, n + 1, 2)), np.empty(n),
+            np.empty(n), np.empty(n))
 
 
-def _certify_with_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness, sc):
-    """:func:`certify_motion_py` with its work arrays given (``sc``, from :func:`_scratch_py`): the ends."""
+def _certify_with_py(k, tau_max, lengths, circles, boxes, floors, radius, kabs, lo, hi, qa, qb, tol_m, tol_nm,
+                     witness, V, S, ST, pos, q, tm, cm):
+    """:func:`certify_motion_py` with the constants unpacked and its work arrays given (from
+    :func:`_scratch_py`): the ends."""
     n = qa.shape[0]
     witness[0] = 0.0
     if not in_bounds_nb(lo, hi, qa):
@@ -230,73 +242,81 @@ def _certify_with_py(c, kabs, lengths, lo, hi, qa, qb, tol_m, tol_nm, witness, s
     if not in_bounds_nb(lo, hi, qb):
         witness[0] = 1.0
         return INVALID
-    pos, TA, CA, TB, CB, q = sc[4], sc[7], sc[8], sc[9], sc[10], sc[11]
     for j in range(n):
         q[j] = qa[j]
-    if not _margins(c, q, pos, TA[0], CA[0]):
+    if not _margins(k, tau_max, lengths, circles, boxes, floors, radius, q, pos, tm, cm):
         return INVALID
     for j in range(n):
+        ST[0, 0, j] = tm[j]
+        ST[1, 0, j] = cm[j]
         q[j] = qb[j]
-    if not _margins(c, q, pos, TB[0], CB[0]):
+    if not _margins(k, tau_max, lengths, circles, boxes, floors, radius, q, pos, tm, cm):
         witness[0] = 1.0
         return INVALID
-    return _bisect(c, kabs, lengths, qa, qb, tol_m, tol_nm, witness, sc)
+    for j in range(n):
+        ST[2, 0, j] = tm[j]
+        ST[3, 0, j] = cm[j]
+    return _bisect(k, tau_max, lengths, circles, boxes, floors, radius, kabs, qa, qb, tol_m, tol_nm, witness,
+                   V, S, ST, pos, q, tm, cm)
 
 
-def _bisect_py(c, kabs, lengths, qa, qb, tol_m, tol_nm, witness, sc):
-    """The subdivision of the motion qa -> qb whose ends are valid, their margins in row 0 of the stacks
-    TA, CA (qa) and TB, CB (qb) of ``sc``; returns VALID or BELOW_TOLERANCE, or INVALID at a midpoint."""
+def _bisect_py(k, tau_max, lengths, circles, boxes, floors, radius, kabs, qa, qb, tol_m, tol_nm, witness,
+               V, S, ST, pos, q, tm, cm):
+    """The subdivision of the motion qa -> qb whose ends are valid, their margins in slot 0 of the stack ST
+    (torque margins and clearances of qa in ST[0, 0], ST[1, 0], of qb in ST[2, 0], ST[3, 0]); returns VALID
+    or BELOW_TOLERANCE, or INVALID at a midpoint."""
     n = qa.shape[0]
-    dq, B, C, D, pos, S0, S1, TA, CA, TB, CB, q, tm, cm = sc
     phi = 0.0
     reach = 0.0
     for j in range(n):
-        dq[j] = qb[j] - qa[j]
-        phi += dq[j]
+        V[0, j] = qb[j] - qa[j]  # dq
+        phi += V[0, j]
         reach += lengths[j] * abs(phi)
-        D[j] = reach * (1.0 + _REL)
-        B[j] = abs(phi)  # dphi_j for now
+        V[3, j] = reach * (1.0 + _REL)  # D
+        V[1, j] = abs(phi)  # B: dphi_j for now
     eps_t = 1e-12
     acc = 0.0
     acc2 = 0.0
     for j in range(n - 1, -1, -1):
-        acc += kabs[j] * B[j]
-        acc2 += kabs[j] * (B[j] * B[j])
+        acc += kabs[j] * V[1, j]
+        acc2 += kabs[j] * (V[1, j] * V[1, j])
         eps_t += 1e-12 * kabs[j]
-        B[j] = acc * (1.0 + _REL)
-        C[j] = 0.125 * acc2 * (1.0 + _REL)
-    S0[0] = 0.0
-    S1[0] = 1.0
+        V[1, j] = acc * (1.0 + _REL)  # B
+        V[2, j] = 0.125 * acc2 * (1.0 + _REL)  # C
+    S[0, 0] = 0.0
+    S[0, 1] = 1.0
     sp = 1
     while sp > 0:
         sp -= 1
-        s0 = S0[sp]
-        s1 = S1[sp]
+        s0 = S[sp, 0]
+        s1 = S[sp, 1]
         w = s1 - s0
         fail = False
         split = False
         worst = np.inf
         worst_s = s0
         for i in range(n):
-            bound = B[i] * w
-            if TA[sp, i] + TB[sp, i] - 2.0 * eps_t <= bound and min(TA[sp, i], TB[sp, i]) - eps_t <= C[i] * w * w:
+            bound = V[1, i] * w
+            ta, tb = ST[0, sp, i], ST[2, sp, i]
+            if ta + tb - 2.0 * eps_t <= bound and min(ta, tb) - eps_t <= V[2, i] * w * w:
                 fail = True
                 if bound > tol_nm:
                     split = True
-                if TA[sp, i] < worst:
-                    worst, worst_s = TA[sp, i], s0
-                if TB[sp, i] < worst:
-                    worst, worst_s = TB[sp, i], s1
+                if ta < worst:
+                    worst, worst_s = ta, s0
+                if tb < worst:
+                    worst, worst_s = tb, s1
         for i in range(n):
-            bound = D[i] * w
-            if CA[sp, i] + CB[sp, i] - 2.0 * _EPS_M <= bound:
+            bound = V[3, i] * w
+            ca, cb = ST[1, sp, i], ST[3, sp, i]
+            if ca + cb - 2.0 * _EPS_M <= bound:
                 fail = True
                 if bound > tol_m:
                     split = True
-                if CA[sp, i] < worst:
-                    worst, worst_s = CA[sp, i], s0
-                if CB[sp, i] < worst:
-                    worst, worst_s = CB[sp, i], s1
+                if ca < worst:
+                    worst, worst_s = ca, s0
+                if cb < worst:
+                    worst, worst_s = cb, s1
         if not fail:
             continue
         if not split or sp + 2 > _STACK:
@@ -304,27 +324,28 @@ def _bisect_py(c, kabs, lengths, qa, qb, tol_m, tol_nm, witness, sc):
             return BELOW_TOLERANCE
         sm = 0.5 * (s0 + s1)
         for j in range(n):
-            q[j] = qa[j] + sm * dq[j]
-        if not _margins(c, q, pos, tm, cm):
+            q[j] = qa[j] + sm * V[0, j]
+        if not _margins(k, tau_max, lengths, circles, boxes, floors, radius, q, pos, tm, cm):
             witness[0] = sm
             return INVALID
         # left half [s0, sm] goes on top (checked next), right half [sm, s1] below it
-        S0[sp + 1] = s0
-        S1[sp + 1] = sm
-        S0[sp] = sm
+        S[sp + 1, 0] = s0
+        S[sp + 1, 1] = sm
+        S[sp, 0] = sm
         for j in range(n):
-            TA[sp + 1, j] = TA[sp, j]
-            CA[sp + 1, j] = CA[sp, j]
-            TB[sp + 1, j] = tm[j]
-            CB[sp + 1, j] = cm[j]
-            TA[sp, j] = tm[j]
-            CA[sp, j] = cm[j]
+            ST[0, sp + 1, j] = ST[0, sp, j]
+            ST[1, sp + 1, j] = ST[1, sp, j]
+            ST[2, sp + 1, j] = tm[j]
+            ST[3, sp + 1, j] = cm[j]
+            ST[0, sp, j] = tm[j]
+            ST[1, sp, j] = cm[j]
         sp += 2
     return VALID
 
 
 _margins = stock_margins
 _scratch = njit(cache=True)(_scratch_py)
+certify_scratch = _scratch  # the work arrays of the compiled check, for kernels that call it (one set per thread)
 _bisect = njit(cache=True)(_bisect_py)
 _certify_with = njit(cache=True)(_certify_with_py)
 certify_motion = njit(cache=True)(certify_motion_py)
@@ -344,11 +365,49 @@ def motion_rows(c, kabs, lengths, lo, hi, QA, QB, tol_m, tol_nm, verdict, witnes
 
     Releases the GIL (a lattice build checks its pending edges on one thread per core). One set of
     work arrays serves every row (allocating them per motion took 9 % of the check on shelf's lattice)."""
+    k, tau_max, _, circles, boxes, floors, radius = c
+    m, n = QA.shape
     w = np.empty(1)
-    sc = _scratch(QA.shape[1])
-    for r in range(QA.shape[0]):
-        verdict[r] = _certify_with(c, kabs, lengths, lo, hi, QA[r], QB[r], tol_m, tol_nm, w, sc)
+    qa = np.empty(n)
+    qb = np.empty(n)
+    V, S, ST, pos, q, tm, cm = _scratch(n)
+    for r in range(m):
+        for j in range(n):
+            qa[j] = QA[r, j]
+            qb[j] = QB[r, j]
+        verdict[r] = _certify_with(k, tau_max, lengths, circles, boxes, floors, radius, kabs, lo, hi, qa, qb, tol_m,
+                                   tol_nm, w, V, S, ST, pos, q, tm, cm)
         witness[r] = w[0]
+
+
+@njit(cache=True, inline="always")
+def certify_from_ends(k, tau_max, lengths, circles, boxes, floors, radius, kabs, lo, hi, qa, qb, TMA, CMA, ra, oka,
+                      TMB, CMB, rb, okb, tol_m, tol_nm, w, V, S, ST, pos, q, tm, cm):  # pragma: no cover - compiled
+    """:func:`certify_motion` of qa -> qb ((n,) each) whose ends' margins are known: rows ra of TMA, CMA
+    ((., n) torque margins and clearances) are qa's, ``oka`` whether it is valid apart from its bounds
+    (:func:`stock_margins`'s verdict and outputs); rows rb of TMB, CMB and ``okb`` qb's. The rest as
+    :func:`_certify_with`. The same verdict and witness (into w (1,)), bit for bit, as computing the
+    ends again."""
+    n = qa.shape[0]
+    w[0] = 0.0
+    # in the order of _certify_with: both ends' bounds, then the ends' validity
+    if not in_bounds_nb(lo, hi, qa):
+        return INVALID
+    if not in_bounds_nb(lo, hi, qb):
+        w[0] = 1.0
+        return INVALID
+    if not oka:
+        return INVALID
+    if not okb:
+        w[0] = 1.0
+        return INVALID
+    for j in range(n):
+        ST[0, 0, j] = TMA[ra, j]
+        ST[1, 0, j] = CMA[ra, j]
+        ST[2, 0, j] = TMB[rb, j]
+        ST[3, 0, j] = CMB[rb, j]
+    return _bisect(k, tau_max, lengths, circles, boxes, floors, radius, kabs, qa, qb, tol_m, tol_nm, w,
+                   V, S, ST, pos, q, tm, cm)
 
 
 @njit(cache=True, nogil=True)
@@ -359,48 +418,41 @@ def motion_rows_ends(c, kabs, lengths, lo, hi, QA, QB, TM, CM, OK, ia, ib, tol_m
     row ib[r]; OK (k,) uint8 says whether each is valid apart from its bounds (:func:`stock_margins`'s
     verdict, whose outputs TM, CM are). The same verdicts and witnesses, bit for bit, as computing the
     ends again (a lattice's edges share their ends: on shelf at 2 deg the ends were 2 of the 5
-    configurations a pending edge's check evaluates)."""
+    configurations a pending edge's check evaluates); see :func:`certify_from_ends`."""
+    k, tau_max, _, circles, boxes, floors, radius = c
+    m, n = QA.shape
     w = np.empty(1)
-    n = QA.shape[1]
-    sc = _scratch(n)
-    TA, CA, TB, CB = sc[7], sc[8], sc[9], sc[10]
-    for r in range(QA.shape[0]):
-        qa = QA[r]
-        qb = QB[r]
-        w[0] = 0.0
+    qa = np.empty(n)
+    qb = np.empty(n)
+    V, S, ST, pos, q, tm, cm = _scratch(n)
+    for r in range(m):
         a = ia[r]
         b = ib[r]
-        # in the order of _certify_with: both ends' bounds, then the ends' validity
-        if not in_bounds_nb(lo, hi, qa):
-            verdict[r] = INVALID
-        elif not in_bounds_nb(lo, hi, qb):
-            w[0] = 1.0
-            verdict[r] = INVALID
-        elif OK[a] == 0:
-            verdict[r] = INVALID
-        elif OK[b] == 0:
-            w[0] = 1.0
-            verdict[r] = INVALID
-        else:
-            for j in range(n):
-                TA[0, j] = TM[a, j]
-                CA[0, j] = CM[a, j]
-                TB[0, j] = TM[b, j]
-                CB[0, j] = CM[b, j]
-            verdict[r] = _bisect(c, kabs, lengths, qa, qb, tol_m, tol_nm, w, sc)
+        for j in range(n):
+            qa[j] = QA[r, j]
+            qb[j] = QB[r, j]
+        verdict[r] = certify_from_ends(k, tau_max, lengths, circles, boxes, floors, radius, kabs, lo, hi, qa, qb,
+                                       TM, CM, a, OK[a] != 0, TM, CM, b, OK[b] != 0, tol_m, tol_nm, w,
+                                       V, S, ST, pos, q, tm, cm)
         witness[r] = w[0]
 
 
 @njit(cache=True, nogil=True)
 def margin_rows(c, Q, TM, CM, OK):  # pragma: no cover - compiled
     """:func:`stock_margins` of every row of Q (k, n) into TM, CM (k, n) and OK (k,) uint8."""
+    k, tau_max, lengths, circles, boxes, floors, radius = c
     n = Q.shape[1]
     pos = np.empty((1, n + 1, 2))
     q = np.empty(n)
+    tm = np.empty(n)
+    cm = np.empty(n)
     for r in range(Q.shape[0]):
         for j in range(n):
             q[j] = Q[r, j]
-        OK[r] = 1 if stock_margins(c, q, pos, TM[r], CM[r]) else 0
+        OK[r] = 1 if stock_margins(k, tau_max, lengths, circles, boxes, floors, radius, q, pos, tm, cm) else 0
+        for j in range(n):
+            TM[r, j] = tm[j]
+            CM[r, j] = cm[j]
 
 
 @njit(cache=True)
@@ -419,13 +471,15 @@ def motion_tuple(c, kabs, lengths, lo, hi, tol_m, tol_nm, q):  # pragma: no cove
 @njit(cache=True)
 def state_tuple(c, lo, hi, q):  # pragma: no cover - compiled
     """OMPL's state callback: is the configuration q (a tuple of n floats) valid?"""
+    k, tau_max, lengths, circles, boxes, floors, radius = c
     n = len(q)
     x = np.empty(n)
     for j in range(n):
         x[j] = q[j]
     if not in_bounds_nb(lo, hi, x):
         return False
-    return stock_margins(c, x, np.empty((1, n + 1, 2)), np.empty(n), np.empty(n))
+    return stock_margins(k, tau_max, lengths, circles, boxes, floors, radius, x, np.empty((1, n + 1, 2)),
+                         np.empty(n), np.empty(n))
 
 
 # ----------------------------------------------------------------------------- per-problem data
@@ -437,7 +491,8 @@ class ValidityData:
 
     Attributes:
         consts: (k (n,) N·m, tau_max (n,) N·m, lengths (n,) m, circles (m, 3), boxes (m, 4),
-            floors (m,), link_radius m), the tuple :func:`stock_margins` reads.
+            floors (m,), link_radius m), the constants :func:`stock_margins` reads (the kernels take
+            them apart once per batch: see the comment above :func:`link_clearance`).
         kabs: |k_j|, N·m; lengths: L_j, m; lo, hi: joint bounds, rad.
         others: obstacles of other kinds (checked by their own ``segment_distance``).
         compiled: the certified check runs compiled (False when ``others`` is not empty; then
@@ -495,7 +550,8 @@ def _python_margins(problem: Any) -> Callable:
     """``evaluate`` for problems with obstacles of other kinds: the problem's batched functions."""
     tau_max = np.asarray(problem.tau_max, dtype=float)
 
-    def evaluate(c: Any, q: np.ndarray, pos: np.ndarray, tm: np.ndarray, cm: np.ndarray) -> bool:
+    def evaluate(k: Any, tau_max_: Any, lengths: Any, circles: Any, boxes: Any, floors: Any, radius: Any,
+                 q: np.ndarray, pos: np.ndarray, tm: np.ndarray, cm: np.ndarray) -> bool:
         tm[:] = tau_max - np.abs(problem.arm.static_torques(q))
         cm[:] = problem.link_clearances(q, depth=False) if problem.obstacles else np.inf
         return bool(np.all(tm >= 0.0) and np.all(cm > 0.0))
@@ -560,6 +616,7 @@ def sampled_motion_tuple_reference(c, lo, hi, resolution, q):  # pragma: no cove
     """REFERENCE ONLY, NOT A VALIDITY CHECK: :func:`sampled_motion_valid_reference` for one motion given
     as OMPL's callbacks give it (a tuple of 2n floats), compiled, so that ``liftbench perf`` can time
     RRT* with the old sampled check against the certified one on equal terms."""
+    k, tau_max, lengths, circles, boxes, floors, radius = c
     n = len(q) // 2
     dmax = 0.0
     for j in range(n):
@@ -575,6 +632,6 @@ def sampled_motion_tuple_reference(c, lo, hi, resolution, q):  # pragma: no cove
             x[j] = q[n + j] if s == steps else q[j] + t * (q[n + j] - q[j])
         if not in_bounds_nb(lo, hi, x):
             return False
-        if not stock_margins(c, x, pos, tm, cm):
+        if not stock_margins(k, tau_max, lengths, circles, boxes, floors, radius, x, pos, tm, cm):
             return False
     return True
