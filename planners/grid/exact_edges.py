@@ -98,8 +98,12 @@ def thread_copy(ex: tuple | None) -> tuple | None:
 @njit(cache=True, inline="always")
 def node_features(v, ex):  # pragma: no cover - compiled
     """Fill the model's buffer with cos and sin of the angle pairs phi_j +- phi_m at node v (from the tables)."""
-    shape, pj, pm, sg, tab, lo, S = ex[0], ex[3], ex[4], ex[5], ex[15], ex[16], ex[17]
-    buf = ex[11]
+    _features(v, ex[0], ex[3], ex[4], ex[5], ex[15], ex[16], ex[17], ex[11])
+
+
+@njit(cache=True, inline="always")
+def _features(v, shape, pj, pm, sg, tab, lo, S, buf):  # pragma: no cover - compiled
+    """:func:`node_features` with the model's arrays as arguments."""
     n = shape.shape[0]
     r = v
     for a in range(n - 1, -1, -1):
@@ -126,12 +130,26 @@ def edge_cost(ex, d):  # pragma: no cover - compiled
     return c if c > 0.0 else 0.0
 
 
+@njit(cache=True)
+def cost_arrays(ex):  # pragma: no cover - compiled
+    """The arrays :func:`costs_from` takes, out of the model tuple: a kernel takes them out once, not per
+    node (each array taken out of a tuple in compiled code costs a reference-count pair: the 98
+    directions' costs of a node 350 ns from the tuple, 240 ns from arguments)."""
+    return ex[0], ex[3], ex[4], ex[5], ex[15], ex[16], ex[17], ex[11], ex[8], ex[9], ex[10], ex[12], ex[13], ex[14]
+
+
 @njit(cache=True, inline="always")
 def node_edge_costs(v, ex):  # pragma: no cover - compiled
     """The costs of the edges of every direction out of node v (into the model's cost buffer,
     ``ex[14]``, which it returns); each equals :func:`edge_cost` bit for bit."""
-    node_features(v, ex)
-    const, length, lw, buf, at, bt, out = ex[8], ex[9], ex[10], ex[11], ex[12], ex[13], ex[14]
+    x0, x1, x2, x3, x4, x5, x6, x7, x8, x9, x10, x11, x12, x13 = cost_arrays(ex)
+    return costs_from(v, x0, x1, x2, x3, x4, x5, x6, x7, x8, x9, x10, x11, x12, x13)
+
+
+@njit(cache=True, inline="always")
+def costs_from(v, shape, pj, pm, sg, tab, lo, S, buf, const, length, lw, at, bt, out):  # pragma: no cover
+    """:func:`node_edge_costs` with the model's arrays as arguments (:func:`cost_arrays`)."""
+    _features(v, shape, pj, pm, sg, tab, lo, S, buf)
     K = at.shape[0]
     D = out.shape[0]
     for d in range(D):

@@ -60,7 +60,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from planners.grid.exact_edges import node_edge_costs
+from planners.grid.exact_edges import cost_arrays, costs_from
 
 # node states (SearchResult.state); in the kernel, pos[v] >= 0 is OPEN, _POS_NEW and _POS_CLOSED the others
 _POS_NEW, _POS_CLOSED = -1, -2
@@ -346,6 +346,8 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
     done = 0
     code = _EXHAUSTED
     cap = hk.shape[0] - bits.shape[1] * 8  # room for every child of the next node
+    if exact is not None:  # the model's arrays taken out of its tuple once (see exact_edges.cost_arrays)
+        xs0, xs1, xs2, xs3, xs4, xs5, xs6, xs7, xs8, xs9, xs10, xs11, xs12, xs13 = cost_arrays(exact)
     while hs > 0:
         if done >= max_exp:
             code = _CHUNK_DONE
@@ -399,7 +401,7 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
             rv = rate[v]
         ecost = dir_len  # (unused without an exact model; typed like the cost buffer)
         if exact is not None:
-            ecost = node_edge_costs(v, exact)
+            ecost = costs_from(v, xs0, xs1, xs2, xs3, xs4, xs5, xs6, xs7, xs8, xs9, xs10, xs11, xs12, xs13)
         for byte in range(nbytes):
             b8 = bits[v, byte]
             d = byte * 8
