@@ -38,7 +38,12 @@ nodes (62 k entries at most on the 2.1 M-node thesis-lift lattice at 2 deg). The
 thesis-lift lattice it searched 10-25 % faster than the binary heap
 (the two kernels run interleaved, best of 4, on a shared machine). Lazy deletion instead of the
 decrease-key (a new entry per improvement, stale ones skipped when popped, no heap positions to
-write) searched 45 % slower at 5 and 2 deg: the heap grew by the duplicates.
+write) searched 45 % slower at 5 and 2 deg: the heap grew by the duplicates. The two sifts are
+called, not inlined into the expansion loop (forward search at 3, 2 and
+1.5 deg 18, 18 and 13 % faster called, interleaved in one process, the same results; the
+march's sifts, in :mod:`planners.grid.fmm_kernel`, measured the other way: 29 % slower called). The
+likely cause, seen in the compiled code of the certified check's margins: numba's inlining counts
+references to the arrays the inlined code binds, and loops keep LLVM from pruning those counts.
 
 With exact edge costs (the extended stencil) Dijkstra skips a closed neighbour by a bitmap of the
 closed nodes without reading its g (see ``_run``'s ``closed`` and :func:`use_closed_bitmap`).
@@ -217,7 +222,7 @@ def _less(ka, va, kb, vb, rank):
         return rank[va] < rank[vb]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _sift_up(hk, hv, pos, rank, i, k, v):
     """Move the hole at i up until (k, v) fits, then place it there."""
     while i > 0:
@@ -234,7 +239,7 @@ def _sift_up(hk, hv, pos, rank, i, k, v):
     pos[v] = i
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _sift_down(hk, hv, pos, rank, i, size, k, v):
     """Move the hole at i down until (k, v) fits, then place it there."""
     while True:
