@@ -87,6 +87,14 @@ def _static_serial(q, k, out):  # pragma: no cover
 @numba.njit(cache=True)
 def joint_positions_kernel(q: np.ndarray, lengths: np.ndarray, out: np.ndarray) -> np.ndarray:  # pragma: no cover
     """Base, joints and tip of each row of q (m, n): writes out (m, n+1, 2), m; x = sum L_j cos(phi_j), y with sin."""
+    joint_positions_into(q, lengths, out)
+    return out
+
+
+@numba.njit(cache=True, _nrt=False)
+def joint_positions_into(q: np.ndarray, lengths: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover
+    """:func:`joint_positions_kernel` returning nothing, compiled without reference counting (see
+    :mod:`planners.problem.motion`, "one configuration"), for the certified check's per-configuration calls."""
     m, n = q.shape
     for r in range(m):
         phi = 0.0
@@ -100,7 +108,6 @@ def joint_positions_kernel(q: np.ndarray, lengths: np.ndarray, out: np.ndarray) 
             y += lengths[j] * np.sin(phi)
             out[r, j + 1, 0] = x
             out[r, j + 1, 1] = y
-    return out
 
 
 def _cores() -> int:

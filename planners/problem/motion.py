@@ -80,7 +80,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from dynamics._kernels import joint_positions_kernel, static_torques_row
+from dynamics._kernels import joint_positions_into, joint_positions_kernel, static_torques_row
 from planners.problem.obstacles import (
     box_segment_distance,
     circle_segment_distance,
@@ -102,15 +102,22 @@ _REL = 1e-9
 
 # ----------------------------------------------------------------------------- one configuration
 #
-# A stock problem's constants travel as the tuple c = (k, tau_max, lengths, circles, boxes, floors,
-# link_radius) (:class:`ValidityData`), but compiled code below takes them apart once per batch and
-# passes the seven as arguments: every array taken out of a tuple inside a compiled function costs a
-# reference-count pair, and the check evaluates configurations by the million (the margins of one
-# two-link configuration: 160 ns read from the tuple, 19 ns from arguments). For the same reason the
-# work arrays are arguments, and rows are copied into them rather than sliced (a view counts too).
+# The check evaluates configurations and segments by the million, so what a call costs beyond its
+# arithmetic matters. Two costs were most of it, both reference counting of arrays, each count an
+# atomic add: numba counts an array taken out of a tuple, and every array argument of a compiled
+# function at its entry and exit (and of an inlined one around it), and LLVM removes those counts
+# only in simple code. So a stock problem's constants travel as the tuple c = (k, tau_max, lengths,
+# circles, boxes, floors, link_radius) (:class:`ValidityData`) only to the batch kernels, which take
+# it apart once and pass the seven as arguments; the work arrays are arguments too; and the
+# per-configuration and per-segment functions (:func:`link_clearance`, :func:`stock_margins`, the
+# subdivision, :func:`certify_from_ends`) are compiled without reference counting (numba's
+# ``_nrt=False``: they allocate nothing, return no array, and their callers hold every array they
+# are given). Measured, interleaved in one process, the same verdicts and witnesses: the margins of a
+# two-link configuration 185 ns (the tuple read per call) -> 109 ns (arguments) -> 33 ns (no counts);
+# a certified motion on two-link 1250 -> 700 -> 150 ns, on shelf (obstacles) 2040 -> 1020 -> 500 ns.
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def link_clearance(circles, boxes, floors, radius, pos, r, l, depth):  # pragma: no cover - compiled
     """Clearance of link l (row r of joint positions ``pos`` (m, n+1, 2)): min distance - link radius, m."""
     ax, ay, bx, by = pos[r, l, 0], pos[r, l, 1], pos[r, l + 1, 0], pos[r, l + 1, 1]
@@ -124,7 +131,7 @@ def link_clearance(circles, boxes, floors, radius, pos, r, l, depth):  # pragma:
     return d - radius
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def stock_margins(k, tau_max, lengths, circles, boxes, floors, radius, q, pos, tm, cm):  # pragma: no cover
     """Torque margins tm (n,) = tau_max - |tau|, N·m, and link clearances cm (n,), m, of one q (n,).
 
@@ -142,7 +149,7 @@ def stock_margins(k, tau_max, lengths, circles, boxes, floors, radius, q, pos, t
         for i in range(n):
             cm[i] = np.inf
     else:
-        joint_positions_kernel(q.reshape((1, n)), lengths, pos)
+        joint_positions_into(q.reshape((1, n)), lengths, pos)
         for i in range(n):
             cm[i] = link_clearance(circles, boxes, floors, radius, pos, 0, i, False)
             ok &= cm[i] > 0.0
@@ -346,8 +353,8 @@ def _bisect_py(k, tau_max, lengths, circles, boxes, floors, radius, kabs, qa, qb
 _margins = stock_margins
 _scratch = njit(cache=True)(_scratch_py)
 certify_scratch = _scratch  # the work arrays of the compiled check, for kernels that call it (one set per thread)
-_bisect = njit(cache=True)(_bisect_py)
-_certify_with = njit(cache=True)(_certify_with_py)
+_bisect = njit(cache=True, _nrt=False)(_bisect_py)
+_certify_with = njit(cache=True, _nrt=False)(_certify_with_py)
 certify_motion = njit(cache=True)(certify_motion_py)
 
 
@@ -380,7 +387,7 @@ def motion_rows(c, kabs, lengths, lo, hi, QA, QB, tol_m, tol_nm, verdict, witnes
         witness[r] = w[0]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)
 def certify_from_ends(k, tau_max, lengths, circles, boxes, floors, radius, kabs, lo, hi, qa, qb, TMA, CMA, ra, oka,
                       TMB, CMB, rb, okb, tol_m, tol_nm, w, V, S, ST, pos, q, tm, cm):  # pragma: no cover - compiled
     """:func:`certify_motion` of qa -> qb ((n,) each) whose ends' margins are known: rows ra of TMA, CMA

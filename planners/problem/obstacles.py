@@ -171,9 +171,10 @@ def box_segment_distance(x0, y0, x1, y1, ax, ay, bx, by, depth):  # pragma: no c
             return 0.0
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
         hx, hy = (x1 - x0) / 2, (y1 - y0) / 2
-        # the four affine pieces f_i(t) = c0[i] + c1[i] t
-        c0 = np.array([ax - cx - hx, cx - ax - hx, ay - cy - hy, cy - ay - hy])
-        c1 = np.array([ux, -ux, uy, -uy])
+        # the four affine pieces f_i(t) = c0[i] + c1[i] t (tuples: this allocates nothing, so the
+        # certified check can call it from code compiled without reference counting)
+        c0 = (ax - cx - hx, cx - ax - hx, ay - cy - hy, cy - ay - hy)
+        c1 = (ux, -ux, uy, -uy)
         best = min(point_box_sdf(ax + t0 * ux, ay + t0 * uy, x0, y0, x1, y1),
                    point_box_sdf(ax + t1 * ux, ay + t1 * uy, x0, y0, x1, y1))
         for i in range(4):

@@ -89,7 +89,10 @@ def segment_cost_py(pair_weights: np.ndarray, length_weight: float, q) -> float:
     return (0.5 * total + length_weight) * math.sqrt(length2)
 
 
-segment_cost = numba.njit(cache=True)(segment_cost_py)
+# compiled without reference counting: it allocates nothing and returns a float, and the relaxation and
+# OMPL's motion cost call it per segment (numba counts references to its array arguments at each call
+# otherwise; see planners.problem.motion, "one configuration")
+segment_cost = numba.njit(cache=True, _nrt=False)(segment_cost_py)
 
 
 @numba.njit(cache=True)
