@@ -29,7 +29,7 @@ NO_GRADIENT = 1
 NOT_REACHED = 2
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _cell(q, q_lo, h, shape, k0, t):  # pragma: no cover - compiled
     n = q.shape[0]
     for a in range(n):
@@ -41,7 +41,7 @@ def _cell(q, q_lo, h, shape, k0, t):  # pragma: no cover - compiled
         t[a] = min(max(x - k, 0.0), 1.0)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _corner(c, k0, t, shape, strides, n, kc):  # pragma: no cover - compiled
     """Flat index and weight of corner c (bit a of c, most significant first, is axis a's offset); its
     coordinates into kc (n,)."""
@@ -56,7 +56,7 @@ def _corner(c, k0, t, shape, strides, n, kc):  # pragma: no cover - compiled
     return idx, w
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def interp_value(u, valid, shape, strides, q_lo, h, q, k0, t, kc, hits):  # pragma: no cover - compiled
     """u at q (inf if no corner is finite); hits[0] += touched valid nodes with u = inf."""
     n = q.shape[0]
@@ -76,7 +76,7 @@ def interp_value(u, valid, shape, strides, q_lo, h, q, k0, t, kc, hits):  # prag
     return num / den
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _node_gradient(u, valid, shape, strides, h, idx, kc, g, hits):  # pragma: no cover - compiled
     """Finite-difference gradient g (n,) of u at node idx, of coordinates kc (see the module docstring)."""
     n = shape.shape[0]
@@ -105,7 +105,7 @@ def _node_gradient(u, valid, shape, strides, h, idx, kc, g, hits):  # pragma: no
             g[a] = 0.5 * (up + dn)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def interp_direction(u, valid, shape, strides, q_lo, h, q, k0, t, kc, g, acc, out, hits):  # pragma: no cover
     """The unit descent direction -grad u / |grad u| at q into ``out``; False where undefined."""
     n = q.shape[0]
