@@ -260,7 +260,7 @@ def _load_segments(P, i, qa, qb):  # pragma: no cover - compiled
         qb[n + a] = P[i + 1, a]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)  # called, without reference counts: 4-11 % faster than inlined
 def _point_gradient(P, i, pw, lw, fd, c0, qa, qb, g):  # pragma: no cover - compiled
     """The forward-difference gradient g (n,) of the exact cost of point P[i]'s two segments, whose cost
     is c0; returns its norm. Leaves qa, qb (2n,) = the two segments (:func:`_load_segments`)."""
@@ -279,7 +279,7 @@ def _point_gradient(P, i, pw, lw, fd, c0, qa, qb, g):  # pragma: no cover - comp
     return np.sqrt(gn)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, _nrt=False)  # called, without reference counts: 4-11 % faster than inlined
 def _trial_point(P, i, step, g, gn, lo, hi, pw, lw, qa, qb, out):  # pragma: no cover - compiled
     """P[i] moved by ``step`` against the unit gradient g / gn, clipped to the bounds, into out (n,);
     returns the exact costs of its two segments there (qa, qb as :func:`_point_gradient` left them)."""
