@@ -72,8 +72,11 @@ their two segments' exact cost, keeping a move only when it lowers that cost and
 segments stay certified: the cost never rises (2 deg, 10 rounds, against the continuous optimum:
 thesis-lift +0.31 % -> +0.19 %, heavy-lift +0.07 % -> +0.02 %, two-link +0.08 % -> +0.02 %;
 it converges slowly, by diffusion: shelf at 3 deg +3.2 % -> +1.8 %, +0.04 % after 100 rounds).
-The returned path is costed by the exact closed form (``problem.path_static_cost_exact``); its
-status is exact only when it is certified valid.
+Every kept move puts two certified segments in place of two, so the relaxed path is certified
+as the descended one was, without a second check of the whole path (the rounds run in one compiled
+loop with the stock check: two-link at 2 deg, 2.5 -> 0.7 ms). The returned path is costed by the
+exact closed form (``problem.path_static_cost_exact``); its status is exact only when it is
+certified valid.
 ``stats["u_start"]`` stays the value of the grid, unchanged by repair and relaxation.
 
 Known limits of scikit-fmm's scheme, the compiled kernel's too (scikit-fmm issues 18, 28, 37, 80):
@@ -85,6 +88,7 @@ only, so a passage only one node wide diagonally is closed to the front.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -191,10 +195,18 @@ class ValueField:
         x = (np.asarray(q, float) - self.q_lo) / self.h
         k0 = np.clip(np.floor(x).astype(np.int64), 0, np.maximum(m - 2, 0))
         t = np.clip(x - k0, 0.0, 1.0)
-        bits = np.array(list(np.ndindex(*(2,) * n)), dtype=np.int64)
+        bits = _corner_bits(n)
         corners = np.minimum(k0 + bits, m - 1)
         w = np.prod(np.where(bits == 1, t, 1.0 - t), axis=1)
         return corners, w
+
+
+@functools.cache
+def _corner_bits(n: int) -> np.ndarray:
+    """(2^n, n) int64: the offsets of a cell's corners, in C order."""
+    bits = np.array(list(np.ndindex(*(2,) * n)), dtype=np.int64)
+    bits.setflags(write=False)
+    return bits
 
 
 def evaluate_nodes(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h: float,

@@ -39,15 +39,18 @@ entry (12 B). The march is bound by instructions and registers more than by memo
 node about the same time at 6 deg, 70 k nodes, as at 2 deg, 1.5 M). What paid, measured one at
 a time, then together (thesis-lift, heavy-lift, shelf at 2 deg, 1.1-1.5 M frozen nodes,
 interleaved, best of 7: 2.1-2.5x, e.g. heavy-lift 0.92 s -> 0.37 s): a hot loop small enough for
-the registers, which was most of it: the 3-D update inlined with the strides in registers, any
-other dimension's update a call (inlining both: 0.56 s, this: 0.35 s), no unused arguments;
+the registers, which was most of it: the 3-D update inlined with the strides in registers, more
+dimensions' update a call (inlining both: 0.56 s, this: 0.35 s; 1-D and 2-D grids run the 3-D
+update with the missing strides 0, the same floats: two-link's 2 deg march 2.4 -> 1.4 ms), no
+unused arguments;
 1 / speed^2 once per node; the sign and watch mark in the flag byte (one line per neighbour, not
 three); the tie group's buffer allocated once; unsigned indices (no wraparound). What did not: a
 bottom-up or branchless heap pop (5-15 % slower), a binary heap (12 % slower), the strides as a
 tuple (slower), the rare raise of a key as a call (30 % slower: the loop's code layout is fragile,
 so every change here is measured), software prefetch of the neighbours (2-7 %, not worth an LLVM
-intrinsic). On thesis-lift's whole 2 deg grid (2.1 M nodes, no early stop), best of 4: scikit-fmm
-1.68 s, this kernel 0.51 s.
+intrinsic), the heap's sifts called instead of inlined, with or without reference counting (29 %
+slower; the search kernel's sifts measured the other way). On thesis-lift's whole 2 deg grid
+(2.1 M nodes, no early stop), best of 4: scikit-fmm 1.68 s, this kernel 0.51 s.
 """
 
 from __future__ import annotations
