@@ -30,7 +30,7 @@ from numba import njit
 
 from planners.problem import Problem
 from planners.problem.motion import VALID, ValidityData, certify_from_ends, certify_scratch, margin_rows, stock_margins
-from planners.problem.static_cost import pair_weights, segment_cost
+from planners.problem.static_cost import pair_weights, segment_cost_nocount
 
 FD_STEP_RAD = 1e-6  # central differences of the margin: smooth pieces, errors ~1e-12 in G
 PUSH_TARGET_M = 1e-3  # clearance a pushed point gets (and 1e-3 relative torque margin)
@@ -271,7 +271,7 @@ def _point_gradient(P, i, pw, lw, fd, c0, qa, qb, g):  # pragma: no cover - comp
         x = P[i, a]
         qa[n + a] = x + fd
         qb[a] = x + fd
-        cp = segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb)
+        cp = segment_cost_nocount(pw, lw, qa) + segment_cost_nocount(pw, lw, qb)
         qa[n + a] = x
         qb[a] = x
         g[a] = (cp - c0) / fd
@@ -290,8 +290,8 @@ def _trial_point(P, i, step, g, gn, lo, hi, pw, lw, qa, qb, out):  # pragma: no 
         out[a] = x
         qa[n + a] = x
         qb[a] = x
-    ca = segment_cost(pw, lw, qa)
-    cb = segment_cost(pw, lw, qb)
+    ca = segment_cost_nocount(pw, lw, qa)
+    cb = segment_cost_nocount(pw, lw, qb)
     for a in range(n):
         qa[n + a] = P[i, a]
         qb[a] = P[i, a]
@@ -304,7 +304,7 @@ def _point_trials(P, i, lo, hi, steps, pw, lw, fd, qa, qb, g, trial, better):  #
     two segments, clipped to the bounds) into trial (s, n), and which lower that cost into better (s,);
     qa, qb (2n,), g (n,) work arrays."""
     _load_segments(P, i, qa, qb)
-    c0 = segment_cost(pw, lw, qa) + segment_cost(pw, lw, qb)
+    c0 = segment_cost_nocount(pw, lw, qa) + segment_cost_nocount(pw, lw, qb)
     gn = _point_gradient(P, i, pw, lw, fd, c0, qa, qb, g)
     for s in range(steps.shape[0]):
         ca, cb = _trial_point(P, i, steps[s], g, gn, lo, hi, pw, lw, qa, qb, trial[s])
@@ -351,7 +351,7 @@ def _relax_compiled(P, free, lo, hi, steps, pw, lw, fd, rounds, c, kabs, tol_m, 
         for a in range(n):
             wa[a] = P[i, a]
             wa[n + a] = P[i + 1, a]
-        segc[i] = segment_cost(pw, lw, wa)
+        segc[i] = segment_cost_nocount(pw, lw, wa)
     qt = np.empty(n)  # the trial point, its neighbours, and the trial's margins
     pa = np.empty(n)
     pb = np.empty(n)

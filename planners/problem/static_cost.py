@@ -89,10 +89,12 @@ def segment_cost_py(pair_weights: np.ndarray, length_weight: float, q) -> float:
     return (0.5 * total + length_weight) * math.sqrt(length2)
 
 
-# compiled without reference counting: it allocates nothing and returns a float, and the relaxation and
-# OMPL's motion cost call it per segment (numba counts references to its array arguments at each call
-# otherwise; see planners.problem.motion, "one configuration")
-segment_cost = numba.njit(cache=True, _nrt=False)(segment_cost_py)
+segment_cost = numba.njit(cache=True)(segment_cost_py)
+# the same, compiled without reference counting, for compiled callers (the relaxation calls it per trial;
+# numba counts references to its array arguments at each call otherwise, see planners.problem.motion,
+# "one configuration"). Not for Python's calls: from Python (OMPL's motion cost) it is slower, 530-600
+# against 330-480 ns a call.
+segment_cost_nocount = numba.njit(cache=True, _nrt=False)(segment_cost_py)
 
 
 @numba.njit(cache=True)
@@ -100,5 +102,5 @@ def segment_costs(pair_weights: np.ndarray, length_weight: float, qq: np.ndarray
     """Batched :func:`segment_cost`: qq (m, 2n) rows [qa, qb] -> (m,) costs."""
     out = np.empty(qq.shape[0])
     for r in range(qq.shape[0]):
-        out[r] = segment_cost(pair_weights, length_weight, qq[r])
+        out[r] = segment_cost_nocount(pair_weights, length_weight, qq[r])
     return out
