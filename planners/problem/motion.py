@@ -153,7 +153,7 @@ def stock_margins(k, tau_max, lengths, circles, boxes, floors, radius, q, pos, t
         for i in range(n):
             cm[i] = link_clearance(circles, boxes, floors, radius, pos, 0, i, False)
             ok &= cm[i] > 0.0
-    return ok  # one return (see valid_row: numba compiles an inlined early return badly)
+    return ok
 
 
 @njit(cache=True, nogil=True)
