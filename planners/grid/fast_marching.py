@@ -599,16 +599,12 @@ def warmup() -> None:
     free, one with a circle, a box and a floor), so that the node evaluation's and the path checks'
     kernels are compiled too (the runner calls this before timing; without the plans, a worker's
     first fast_marching run on a fresh cache paid 0.4 s of compilation)."""
-    from dynamics.arm import PlanarArm
     from planners.grid import fmm_descent, fmm_kernel, lattice, path_repair
-    from planners.problem.obstacles import Box, Circle, Floor
+    from planners.problem.definition import warmup_problems
 
     fmm_kernel.warmup()
     fmm_descent.warmup()
     path_repair.warmup()
     lattice.warmup()
-    arm = PlanarArm(lengths=[0.5, 0.4], masses=[2.0, 1.0], payload=1.0, gravity=9.81)
-    base = {"arm": arm, "q_min": np.radians([-90.0, -150.0]), "q_max": np.radians([90.0, 150.0]),
-            "tau_max": np.array([100.0, 50.0]), "start": np.radians([-90.0, 0.0]), "goal": np.radians([60.0, -30.0])}
-    for obstacles in ((), (Circle((0.6, -0.3), 0.05), Box((0.5, 0.5), (0.9, 0.55)), Floor(-1.2))):
-        FastMarchingPlanner(resolution_deg=15.0).plan(Problem(**base, obstacles=obstacles), Budget(time_limit_s=120.0))
+    for problem in warmup_problems():
+        FastMarchingPlanner(resolution_deg=15.0).plan(problem, Budget(time_limit_s=120.0))

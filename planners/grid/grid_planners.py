@@ -852,26 +852,20 @@ def warmup() -> float:
     problems here (one free, one with a circle, a box and a floor): a runner's worker calls this
     once, and no JIT compilation is charged to a run's planning time.
     """
-    from dynamics.arm import PlanarArm
     from planners.base import get_planner
     from planners.grid.bidirectional import warmup as bidirectional_warmup
     from planners.grid.lattice import warmup as lattice_warmup
-    from planners.problem.obstacles import Box, Circle, Floor
+    from planners.problem.definition import warmup_problems
 
     t0 = time.perf_counter()
     lattice_warmup()
     bidirectional_warmup()
-    arm = PlanarArm(lengths=[0.5, 0.4], masses=[2.0, 1.0], payload=1.0, gravity=9.81)
-    base = {"arm": arm, "q_min": np.radians([-90.0, -150.0]), "q_max": np.radians([90.0, 150.0]),
-            "tau_max": np.array([100.0, 50.0]), "start": np.radians([-90.0, 0.0]), "goal": np.radians([60.0, -30.0])}
-    worlds = ((), (Circle((0.6, -0.3), 0.05), Box((0.5, 0.5), (0.9, 0.55)), Floor(-1.2)))
     variants = (("dijkstra", {}), ("dijkstra", {"connectivity": "extended"}),
                 ("dijkstra", {"search_direction": "bidirectional"}),
                 ("dijkstra", {"connectivity": "extended", "search_direction": "bidirectional"}), ("astar", {}),
                 ("astar", {"connectivity": "extended"}), ("modified_dijkstra", {"certify": True}),
                 ("modified_dijkstra", {"connectivity": "extended", "certify": True}))
-    for obstacles in worlds:
-        problem = Problem(**base, obstacles=obstacles)
+    for problem in warmup_problems():
         for name, opts in variants:
             get_planner(name, resolution_deg=15.0, **opts).plan(problem, Budget(time_limit_s=120.0))
     return time.perf_counter() - t0

@@ -14,7 +14,7 @@ import numpy as np
 
 from dynamics.arm import PlanarArm
 from planners.problem.motion import INVALID, TOL_M, TOL_NM, VALID, ValidityData, valid_rows
-from planners.problem.obstacles import Obstacle
+from planners.problem.obstacles import Box, Circle, Floor, Obstacle
 from planners.problem.static_cost import cost_rate_rows, pair_weights, segment_costs
 
 DEFAULT_COST_STEP_RAD = float(np.deg2rad(0.5))
@@ -343,3 +343,12 @@ class Problem:
         )
         return "\n".join(lines)
 
+
+def warmup_problems() -> tuple[Problem, Problem]:
+    """Two tiny two-link problems, one free and one with a circle, a box and a floor: what the planners'
+    ``warmup()`` plan once per process, so that every kernel a plan runs is compiled before timing."""
+    arm = PlanarArm(lengths=[0.5, 0.4], masses=[2.0, 1.0], payload=1.0, gravity=9.81)
+    base = {"arm": arm, "q_min": np.radians([-90.0, -150.0]), "q_max": np.radians([90.0, 150.0]),
+            "tau_max": np.array([100.0, 50.0]), "start": np.radians([-90.0, 0.0]), "goal": np.radians([60.0, -30.0])}
+    return (Problem(**base), Problem(**base, obstacles=(Circle((0.6, -0.3), 0.05), Box((0.5, 0.5), (0.9, 0.55)),
+                                                         Floor(-1.2))))

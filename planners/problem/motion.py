@@ -179,6 +179,19 @@ def _in_bounds(lo, hi, q):
 in_bounds_nb = njit(cache=True)(_in_bounds)
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def ends_in_bounds(lo, hi, qa, qb, witness):  # pragma: no cover - compiled
+    """Whether both ends of the motion qa -> qb are inside the joint bounds; the first check of the
+    certified motion check (witness[0] = 0 or 1: the end outside, else 0)."""
+    witness[0] = 0.0
+    if not in_bounds_nb(lo, hi, qa):
+        return False
+    if not in_bounds_nb(lo, hi, qb):
+        witness[0] = 1.0
+        return False
+    return True
+
+
 @njit(cache=True, inline="always")
 def valid_row(lo, hi, tau_max, Q, TAU, CLEAR, r, has_clear):  # pragma: no cover - compiled
     """The rule of ``Problem.valid_from`` for row r of the configurations Q (m, n), their static
@@ -243,11 +256,7 @@ def _certify_with_py(k, tau_max, lengths, circles, boxes, floors, radius, kabs, 
     """:func:`certify_motion_py` with the constants unpacked and its work arrays given (from
     :func:`_scratch_py`): the ends."""
     n = qa.shape[0]
-    witness[0] = 0.0
-    if not in_bounds_nb(lo, hi, qa):
-        return INVALID
-    if not in_bounds_nb(lo, hi, qb):
-        witness[0] = 1.0
+    if not ends_in_bounds(lo, hi, qa, qb, witness):
         return INVALID
     for j in range(n):
         q[j] = qa[j]
@@ -396,12 +405,8 @@ def certify_from_ends(k, tau_max, lengths, circles, boxes, floors, radius, kabs,
     :func:`_certify_with`. The same verdict and witness (into w (1,)), bit for bit, as computing the
     ends again."""
     n = qa.shape[0]
-    w[0] = 0.0
     # in the order of _certify_with: both ends' bounds, then the ends' validity
-    if not in_bounds_nb(lo, hi, qa):
-        return INVALID
-    if not in_bounds_nb(lo, hi, qb):
-        w[0] = 1.0
+    if not ends_in_bounds(lo, hi, qa, qb, w):
         return INVALID
     if not oka:
         return INVALID
