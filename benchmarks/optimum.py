@@ -155,7 +155,9 @@ def estimate_optimum(problem: Problem, resolutions_deg: tuple[float, ...] = DEFA
     best: tuple[float, str, Any] = (math.inf, "", None)
     notes = []
     for r in res:
-        plan = get_planner("fast_marching", resolution_deg=r, order=order).plan(problem, Budget(time_limit_s))
+        # one-sided marches at every spacing: u(start) of one scheme, whose error Richardson extrapolates
+        plan = get_planner("fast_marching", resolution_deg=r, order=order, search_direction="forward").plan(
+            problem, Budget(time_limit_s))
         values.append(float(plan.stats.get("u_start", math.nan)))
         c = _exact_cost(problem, plan)
         costs.append(c)
@@ -176,7 +178,8 @@ def estimate_optimum(problem: Problem, resolutions_deg: tuple[float, ...] = DEFA
             for N in polish_intervals:
                 starts = [(f"warm from fast_marching@{warm:g}deg",
                            {"warm_start": "fast_marching", "warm_start_fraction": 0.5,
-                            "warm_start_options": {"resolution_deg": warm, "order": order}})]
+                            "warm_start_options": {"resolution_deg": warm, "order": order,
+                                                   "search_direction": "forward"}})]
                 if prev is not None:
                     starts.append((f"from the N={prev[0]} path", {"initial_path": prev[1]}))
                 got: tuple[float, str, Any] = (math.inf, "", None)

@@ -214,7 +214,7 @@ def test_narrow_band_changes_nothing_below_it_and_the_planner_reruns_when_it_cut
     assert np.array_equal(band.u[fin], full.u[fin]) and np.all(full.u[fin] <= B)
     assert np.all(full.u[~fin & np.isfinite(full.u)] >= B)  # what it cut lies above the bound
     ref = get_planner("fast_marching", resolution_deg=4, narrow_band=False).plan(p)
-    banded = get_planner("fast_marching", resolution_deg=4).plan(p)
+    banded = get_planner("fast_marching", resolution_deg=4, search_direction="forward").plan(p)
     assert banded.stats["narrow_band"] > 0 and "narrow_band_rerun" not in banded.stats
     assert banded.stats["narrow_band"] >= banded.stats["u_start"]
     assert banded.stats["u_start"] == ref.stats["u_start"]
@@ -230,7 +230,7 @@ def test_narrow_band_changes_nothing_below_it_and_the_planner_reruns_when_it_cut
     # the compiled early stop watching the wrong nodes (the goal's): the start is left inf, the planner reruns
     monkeypatch.setattr(fm, "_start_box", lambda problem, shape, q_lo, h: np.array(
         [np.ravel_multi_index(tuple(np.round((np.asarray(problem.goal) - q_lo) / h).astype(int)), shape)]))
-    rerun = get_planner("fast_marching", resolution_deg=4).plan(p)
+    rerun = get_planner("fast_marching", resolution_deg=4, search_direction="forward").plan(p)
     assert rerun.stats["narrow_band_rerun"] is True
     assert rerun.stats["u_start"] == ref.stats["u_start"] and np.array_equal(rerun.waypoints, ref.waypoints)
 

@@ -43,6 +43,19 @@ u(start) or the path (``narrow_band = false`` turns it off; ``stats["narrow_band
 says when it was rerun). It saves the 10-20 % of the grid above B on the shipped scenarios
 (their start hangs low, so most of the grid lies below u(start)); the compiled early stop saves 20-38 %.
 
+Two fronts. On grids of ``BIDIRECTIONAL_MIN_NODES`` and more (``search_direction``), the planner marches
+from both ends at once on two cores (:func:`march_both`): u_goal and u_start (the value to the start), each
+front stopped at its bound, the bounds a split of the optimum estimated on the grid ``BOUND_COARSENING``
+times coarser (:func:`meeting_bands`); the path descends u_start and u_goal from the node of least
+u_start + u_goal, so it passes through that node. Each front freezes about half the nodes of the one-sided
+march (2 deg: heavy-lift 0.82 and 0.79 M against 1.50 M, thesis-lift 0.81 and 0.77 M against 1.48 M), and
+their wall time is that of the larger (the two marches alone, interleaved, best of 6: heavy-lift 0.22 s
+against 0.35 s one-sided, shelf 0.21 against 0.26 s). ``stats["u_start"]`` is then the meeting value, whose
+error is the two sources' (about twice the one-sided value's on the constant-rate test), so
+:func:`benchmarks.optimum.estimate_optimum` extrapolates the one-sided values (``search_direction =
+"forward"``). If the fronts do not meet, or a descent from the best four meeting nodes fails, the planner
+marches one-sided (``stats["bidirectional_fallback"]`` says why).
+
 Path. From the start, steps of ``step_fraction`` x h against the gradient of u (second-order
 Runge-Kutta on the normalised field), the gradient being interpolated (multilinear) from
 finite differences over valid nodes only (one-sided next to a mask), computed only where the
@@ -99,11 +112,21 @@ import numpy as np
 from planners.base import Budget, Plan, Planner, PlannerOptions, PlanStatus, register_planner
 from planners.grid.lattice import NODE_CHUNK, build_threads, check_grid_memory, lattice_shape, map_chunks, range_configs
 from planners.grid.path_repair import relax_path, repair_path, supports_repair
+from planners.grid.threads import cores, shared_pool
 from planners.problem import Problem
 
 BAND_FACTOR = 1.05  # narrow band = this x the cost of a valid coarse path (see _path_bound) ...
 BAND_START_CELLS = 4.0  # ... + this x sqrt(n) h c(start): the start's neighbourhood the descent reads
 BAND_MIN_NODES = 200_000
+SEARCH_DIRECTIONS = ("auto", "forward", "bidirectional")  # the march from the goal, or from both ends at once
+# "auto" marches from both ends from this many grid nodes on: on coarser grids the split from the coarse
+# fields (BOUND_COARSENING x the spacing) is too rough to pay (shelf at 4 deg: one front 190 k nodes, the
+# one-sided march 157 k)
+BIDIRECTIONAL_MIN_NODES = 1_000_000
+MEET_SLACK_CELLS = 1.5  # a meeting node's values lie this many cells' cost (sqrt(n) h c) below its bands
+MEET_EXCESS = 0.02  # the two fronts' bounds add up to this much over the coarse fields' least sum
+MEET_CANDIDATES = 16  # best meeting nodes kept ...
+MEET_TRIES = 4  # ... and tried in turn when a descent from one fails
 ENGINES = ("compiled", "scikit-fmm")  # the march: planners.grid.fmm_kernel, or skfmm.travel_time itself
 WATCH_CELLS = 2  # the compiled early stop waits for the start's cell corners and this many nodes beyond, per axis
 BOUND_COARSENING = 5  # the bound's lattice spacing / the grid's
@@ -130,6 +153,11 @@ class FastMarchingOptions(PlannerOptions):
             scikit-fmm at a valid coarse path's cost; False: the whole grid.
         engine: "compiled" (:mod:`planners.grid.fmm_kernel`, scikit-fmm's scheme, equal to it value
             for value) or "scikit-fmm" (``skfmm.travel_time`` itself).
+        search_direction: "forward" (u from the goal, descended from the start), "bidirectional" (u
+            from both ends at once on two cores, each front to its share of the optimum's coarse
+            estimate, the path through the best meeting node; see :func:`march_both`) or "auto"
+            (bidirectional with the compiled engine and the band, on grids of
+            ``BIDIRECTIONAL_MIN_NODES`` and more, on a machine of two cores or more; forward otherwise).
     """
 
     resolution_deg: float = 3.0
@@ -138,6 +166,7 @@ class FastMarchingOptions(PlannerOptions):
     relax_rounds: int = 10
     narrow_band: bool = True
     engine: str = "compiled"
+    search_direction: str = "auto"
 
     def __post_init__(self) -> None:
         r = self.resolution_deg
@@ -155,6 +184,9 @@ class FastMarchingOptions(PlannerOptions):
             raise ValueError(f"narrow_band must be true or false, got {self.narrow_band!r}")
         if self.engine not in ENGINES:
             raise ValueError(f"engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+        if self.search_direction not in SEARCH_DIRECTIONS:
+            raise ValueError(f"search_direction must be one of {', '.join(SEARCH_DIRECTIONS)}, "
+                             f"got {self.search_direction!r}")
 
 
 @dataclass
@@ -246,7 +278,7 @@ def evaluate_nodes(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h
 def value_function(problem: Problem, resolution_rad: float, order: int = 2,
                    deadline: float | None = None, align_goal: bool = True, narrow: float = 0.0,
                    nodes: tuple[np.ndarray, np.ndarray] | None = None, engine: str = "compiled",
-                   stop_at_start: bool = False) -> ValueField:
+                   stop_at_start: bool = False, source: np.ndarray | None = None) -> ValueField:
     """u on the grid of spacing ``resolution_rad`` (see the module docstring). Raises ValueError if too large.
 
     ``engine``: "compiled" (:mod:`planners.grid.fmm_kernel`, scikit-fmm's scheme, equal to it value
@@ -273,14 +305,16 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
 
     ``nodes``: (valid (N,) bool, rate (N,)) of this grid from an earlier call (same problem,
     spacing and alignment), instead of evaluating them again.
+
+    ``source``: (n,) rad, the point u is the value to (default the goal: u = 0 there); the grid stays
+    aligned to the goal, so fields to different sources share their nodes (the bidirectional march).
     """
     if engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
     t0 = time.perf_counter()
     h = float(resolution_rad)
-    qmin, qmax, goal = (np.asarray(x, float) for x in (problem.q_min, problem.q_max, problem.goal))
-    q_lo = goal - np.floor((goal - qmin) / h + 1e-9) * h if align_goal else qmin.copy()
-    shape = lattice_shape(q_lo, qmax, h)
+    goal = np.asarray(problem.goal, float)
+    q_lo, shape = grid_of(problem, h, align_goal)
     check_grid_memory(shape, FMM_BYTES_PER_NODE + 8 * len(shape), "fast marching grid")
     valid, rate = nodes if nodes is not None else evaluate_nodes(problem, shape, q_lo, h, deadline)
     t_nodes = time.perf_counter() - t0
@@ -291,7 +325,8 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     floor = RATE_FLOOR * cmax if cmax > 0 else 1.0
     used = int(order)
     fallback = ""
-    c_goal = float(problem.static_cost_rate(problem.goal))
+    src = goal if source is None else np.asarray(source, float)
+    c_goal = float(problem.static_cost_rate(src))
     band = max(float(narrow) - c_goal * r0, 0.0) if narrow and narrow > 0 else 0.0
     if narrow and narrow > 0 and band == 0.0:
         band = 1e-300  # a bound below the source's own value: only the source's neighbours
@@ -300,11 +335,11 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
         from planners.grid import fmm_kernel as fk
 
         watch = _start_box(problem, shape, q_lo, h) if stop_at_start else None
-        t, status, kst = fk.point_source_march(valid, rate, shape, q_lo, h, goal, r0, floor, used, band, watch)
+        t, status, kst = fk.point_source_march(valid, rate, shape, q_lo, h, src, r0, floor, used, band, watch)
         if status != fk.OK and used == 2 and status != fk.NO_SOURCE:
             fallback = fk.STATUS_TEXT[status]
             used = 1
-            t, status, kst = fk.point_source_march(valid, rate, shape, q_lo, h, goal, r0, floor, 1, band, watch)
+            t, status, kst = fk.point_source_march(valid, rate, shape, q_lo, h, src, r0, floor, 1, band, watch)
         if status == fk.NO_SOURCE:
             raise ValueError(f"fast marching: {fk.STATUS_TEXT[status]} (the goal's neighbours are all invalid)")
         if status != fk.OK:
@@ -321,7 +356,7 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
         for a in range(n):
             sh = [1] * n
             sh[a] = shape[a]
-            d2 += ((q_lo[a] + np.arange(shape[a]) * h - problem.goal[a]) ** 2).reshape(sh)
+            d2 += ((q_lo[a] + np.arange(shape[a]) * h - src[a]) ** 2).reshape(sh)
         phi = np.sqrt(d2, out=d2)
         phi -= r0
         speed = 1.0 / np.maximum(rate.reshape(shape), floor)
@@ -349,6 +384,13 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     return ValueField(shape=tuple(shape), q_lo=q_lo, h=h, valid=vmask, u=u, order=used, stats=stats, rate=rate)
 
 
+def grid_of(problem: Problem, h: float, align_goal: bool = True) -> tuple[np.ndarray, tuple[int, ...]]:
+    """(q_lo (n,) rad, shape): the grid of spacing h (rad) :func:`value_function` marches on."""
+    qmin, qmax, goal = (np.asarray(x, float) for x in (problem.q_min, problem.q_max, problem.goal))
+    q_lo = goal - np.floor((goal - qmin) / h + 1e-9) * h if align_goal else qmin.copy()
+    return q_lo, lattice_shape(q_lo, qmax, h)
+
+
 def _start_box(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h: float) -> np.ndarray:
     """Flat indices of the nodes within ``WATCH_CELLS`` of the start's cell (its corners included)."""
     m = np.asarray(shape)
@@ -359,8 +401,10 @@ def _start_box(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h: fl
 
 
 def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
-            deadline: float | None = None, reached: np.ndarray | None = None) -> tuple[np.ndarray | None, str]:
-    """The path from the start down u to the goal, (k, n) rad, or (None, reason).
+            deadline: float | None = None, reached: np.ndarray | None = None,
+            ends: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray | None, str]:
+    """The path from the start down u to the goal, (k, n) rad, or (None, reason); ``ends`` = (from, to)
+    instead of (start, goal): to must be the field's source.
 
     Compiled (:func:`planners.grid.fmm_descent.descend_kernel`): gradients are finite
     differences interpolated where the descent goes, not full-grid arrays. The number of
@@ -372,8 +416,8 @@ def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
 
     h = field_.h
     step = step_fraction * h
-    start = np.asarray(problem.start, float).copy()
-    goal = np.asarray(problem.goal, float)
+    start = np.asarray(problem.start if ends is None else ends[0], float).copy()
+    goal = np.asarray(problem.goal if ends is None else ends[1], float)
     u0 = field_.value(start)
     length_bound = 4.0 * u0 / max(field_.stats.get("rate_floor", 1e-12), 1e-300)
     max_steps = int(min(length_bound / step, 50 * sum(field_.shape) / step_fraction)) + 10
@@ -461,6 +505,16 @@ class FastMarchingPlanner(Planner):
         deadline = budget.deadline(t0)
         h = float(np.deg2rad(o.resolution_deg))
         stats: dict[str, Any] = {}
+        if use_bidirectional(problem, o):
+            try:
+                plan = _solve_bidirectional(problem, o, deadline, stats)
+            except TimeoutError:
+                return Plan(status=PlanStatus.TIMEOUT, stats=stats,
+                            message=f"time limit ({budget.time_limit_s:g} s) reached while evaluating the grid")
+            if plan is not None:
+                return plan
+            stats = {k: stats[k] for k in ("bidirectional_fallback", "bound_cost", "bound_time_s") if k in stats}
+        stats["search_direction"] = "forward"
         compiled = o.engine == "compiled"
         bound = _path_bound(problem, o, deadline, stats) if o.narrow_band and not compiled else math.inf
         # the descent reads nodes up to ~2 cells around its points, and u falls along it: the band must
@@ -542,19 +596,202 @@ class FastMarchingPlanner(Planner):
                                 message="neither the gradient path (it cuts a corner of the valid set) nor the node "
                                         f"descent is a valid motion{': ' + why if why else ''}; "
                                         "try a finer resolution")
-        stats["descent_cost"] = problem.path_static_cost_exact(path)
-        stats["relax_moves"] = 0
-        if o.relax_rounds > 0 and time.perf_counter() < deadline:
-            t2 = time.perf_counter()
-            # every kept move is two certified segments in place of two (relax_path), so the certified
-            # path stays certified without checking it again
-            relaxed, moves = relax_path(problem, path, RELAX_STEP * h, o.relax_rounds)
-            stats["relax_time_s"] = time.perf_counter() - t2
-            if moves:
-                path, stats["relax_moves"] = relaxed, moves
-        cost = problem.path_static_cost_exact(path)
-        stats["descent_points"] = len(path)
-        return Plan(status=PlanStatus.EXACT, waypoints=path, cost=cost, stats=stats)
+        return _relaxed_plan(problem, o, path, h, deadline, stats)
+
+
+def use_bidirectional(problem: Problem, o: FastMarchingOptions) -> bool:
+    """Whether the planner marches from both ends (``o.search_direction``, see :class:`FastMarchingOptions`):
+    never with scikit-fmm, with a problem of its own validity (the band's bound is a lattice path) or on one
+    core; "auto" also needs the band and ``BIDIRECTIONAL_MIN_NODES`` grid nodes."""
+    if o.search_direction == "forward" or o.engine != "compiled" or cores() < 2:
+        return False
+    if type(problem).is_valid is not Problem.is_valid or type(problem).static_cost_rate is not Problem.static_cost_rate:
+        return False
+    if o.search_direction == "bidirectional":
+        return True
+    _, shape = grid_of(problem, float(np.deg2rad(o.resolution_deg)))
+    return o.narrow_band and int(np.prod(shape, dtype=np.int64)) >= BIDIRECTIONAL_MIN_NODES
+
+
+@dataclass
+class Meeting:
+    """The two fields of :func:`march_both` and where they meet.
+
+    Attributes:
+        to_goal, to_start: the value functions to the goal and to the start (each frozen up to ``band``).
+        values: (k,) u_goal + u_start at the k best meeting nodes, (N·m)^2·rad, least first (empty: the
+            fronts did not meet).
+        nodes: (k, n) rad, those nodes: each has both values at least ``MEET_SLACK_CELLS`` cells' cost
+            below their bounds (the descents read the cells around their points).
+        bands: (B_start, B_goal), the fronts' bounds (:func:`meeting_bands`), (N·m)^2·rad.
+        bands_time_s: seconds to find them.
+    """
+
+    to_goal: ValueField
+    to_start: ValueField
+    values: np.ndarray
+    nodes: np.ndarray
+    bands: tuple[float, float]
+    bands_time_s: float
+
+
+def meeting_bands(problem: Problem, resolution_rad: float, order: int = 2,
+                  deadline: float | None = None) -> tuple[float, float, float] | None:
+    """(B_start, B_goal, c_mid): the bounds of the two fronts of :func:`march_both`, or None when the coarse
+    fields do not meet (start and goal not connected at that spacing).
+
+    From the two value functions on the grid of ``BOUND_COARSENING`` x the spacing (each a whole march,
+    a few ms): their least sum mu' estimates the optimum, and the split a mu' + (1 - a) mu' of
+    T = (1 + ``MEET_EXCESS``) mu' that freezes the fewest nodes in the larger of the two fronts (counted
+    on the coarse grid) gives B_start = a T + m, B_goal = (1 - a) T + m, m = (``MEET_SLACK_CELLS`` + 1)
+    sqrt(n) h c_mid, c_mid the cost rate at the coarse meeting node. The split matters: a front from an
+    end in a cheap basin (a start hanging low) covers most of the grid within half the optimum (shelf,
+    2 deg: 1.03 M nodes at a = 1/2 against 0.64 M at a = 0.3; the one-sided march 1.14 M).
+    """
+    hc = BOUND_COARSENING * float(resolution_rad)
+    qc, shc = grid_of(problem, hc)
+    nodes = evaluate_nodes(problem, shc, qc, hc, deadline)
+    start = np.asarray(problem.start, float)
+    try:
+        ug = value_function(problem, hc, order, deadline, nodes=nodes).u.reshape(-1)
+        us = value_function(problem, hc, order, deadline, nodes=nodes, source=start).u.reshape(-1)
+    except ValueError:
+        return None
+    tot = ug + us
+    k = int(np.argmin(tot))
+    mu = float(tot[k])
+    if not math.isfinite(mu):
+        return None
+    T = (1.0 + MEET_EXCESS) * mu
+    s_sorted, g_sorted = np.sort(us[np.isfinite(us)]), np.sort(ug[np.isfinite(ug)])
+    a = np.linspace(0.05, 0.95, 91)
+    worst = np.maximum(np.searchsorted(s_sorted, a * T), np.searchsorted(g_sorted, (1.0 - a) * T))
+    best = float(a[int(np.argmin(worst))])
+    c_mid = float(nodes[1][k])
+    m = (MEET_SLACK_CELLS + 0.5) * math.sqrt(problem.n) * float(resolution_rad) * c_mid
+    return best * T + m, (1.0 - best) * T + m, c_mid
+
+
+def march_both(problem: Problem, resolution_rad: float, order: int = 2,
+               deadline: float | None = None) -> Meeting | None:
+    """The value functions to the goal and to the start at once, on two threads, each front stopped at its
+    bound (:func:`meeting_bands`), and the nodes where they meet best; None when the coarse fields do not meet.
+
+    Along an optimal path u_start + u_goal = J (on the grid, up to its error), and its point where
+    u_start = B_start - m has u_goal <= B_goal - m when B_start + B_goal >= J + 2 m: the two frozen
+    sets overlap around the path, with room for the cells the descents read. The meeting node minimises
+    u_start + u_goal over the nodes both fronts froze (each value at least ``MEET_SLACK_CELLS`` cells'
+    cost below its bound); descending u_goal from it reaches the goal and u_start the start, along the
+    same optimal path from its two ends. The nodes are evaluated once, for both fronts.
+    """
+    h = float(resolution_rad)
+    q_lo, shape = grid_of(problem, h)
+    check_grid_memory(shape, 2 * (FMM_BYTES_PER_NODE + 8 * len(shape)), "bidirectional fast marching grid")
+    t0 = time.perf_counter()
+    bands = meeting_bands(problem, h, order, deadline)
+    if bands is None:
+        return None
+    b_start, b_goal, c_mid = bands
+    t_bands = time.perf_counter() - t0
+    nodes = evaluate_nodes(problem, shape, q_lo, h, deadline)
+    t_nodes = time.perf_counter() - t0 - t_bands
+    start = np.asarray(problem.start, float)
+    fut = shared_pool().submit(value_function, problem, h, order, deadline, True, b_start, nodes, "compiled", False,
+                               start)
+    try:
+        to_goal = value_function(problem, h, order, deadline, narrow=b_goal, nodes=nodes)
+    finally:
+        to_start = fut.result()
+    for f in (to_goal, to_start):
+        f.stats["node_time_s"] = t_nodes / 2  # evaluated once for the two
+    total = to_goal.u + to_start.u
+    slack = MEET_SLACK_CELLS * math.sqrt(problem.n) * h * np.maximum(nodes[1].reshape(shape), c_mid)
+    total[(to_goal.u + slack > b_goal) | (to_start.u + slack > b_start)] = np.inf
+    flat = total.reshape(-1)
+    k = min(MEET_CANDIDATES, flat.size)
+    best = np.argpartition(flat, k - 1)[:k]
+    best = best[np.argsort(flat[best], kind="stable")]
+    best = best[np.isfinite(flat[best])]
+    pts = q_lo + np.stack(np.unravel_index(best, shape), axis=1) * h
+    return Meeting(to_goal=to_goal, to_start=to_start, values=flat[best], nodes=pts, bands=(b_start, b_goal),
+                   bands_time_s=t_bands)
+
+
+def _solve_bidirectional(problem: Problem, o: FastMarchingOptions, deadline: float,
+                         stats: dict[str, Any]) -> Plan | None:
+    """The plan from :func:`march_both`, or None to march forward (why: stats["bidirectional_fallback"])."""
+    h = float(np.deg2rad(o.resolution_deg))
+    t0 = time.perf_counter()
+    try:
+        meet = march_both(problem, h, o.order, deadline)
+    except ValueError as exc:  # the goal's or the start's neighbours all invalid, or the grid too large twice
+        stats["bidirectional_fallback"] = str(exc)
+        return None
+    if meet is None:
+        stats["bidirectional_fallback"] = f"the coarse fields ({BOUND_COARSENING} x the spacing) do not meet"
+        return None
+    t_march = time.perf_counter() - t0 - meet.bands_time_s
+    fg, fs = meet.to_goal, meet.to_start
+    stats.update({**fg.stats, "resolution_deg": float(o.resolution_deg), "order": o.order,
+                  "search_direction": "bidirectional", "fmm_time_s": t_march - 2 * fg.stats["node_time_s"],
+                  "node_time_s": 2 * fg.stats["node_time_s"], "narrow_band": meet.bands[1],
+                  "narrow_band_start": meet.bands[0], "bands_time_s": meet.bands_time_s,
+                  "frozen_nodes": fg.stats["frozen_nodes"] + fs.stats["frozen_nodes"],
+                  "frozen_nodes_goal": fg.stats["frozen_nodes"], "frozen_nodes_start": fs.stats["frozen_nodes"],
+                  "order_used": min(fg.order, fs.order)})
+    for f, side in ((fg, "goal"), (fs, "start")):
+        if "order_fallback" in f.stats:
+            stats[f"order_fallback_{side}"] = f.stats["order_fallback"]
+    if meet.values.size == 0:
+        stats["bidirectional_fallback"] = "the two fronts did not meet below the band"
+        return None
+    t1 = time.perf_counter()
+    start, goal = (np.asarray(x, float) for x in (problem.start, problem.goal))
+    path = None
+    for i in range(min(MEET_TRIES, meet.values.size)):  # the next best meeting node if a descent fails
+        node = meet.nodes[i]
+        to_goal, why = descend(problem, fg, o.step_fraction, deadline, ends=(node, goal))
+        to_start, why2 = (descend(problem, fs, o.step_fraction, deadline, ends=(node, start))
+                          if to_goal is not None else (None, ""))
+        hits = int(fg.stats.get("band_hits", 0)) + int(fs.stats.get("band_hits", 0))
+        if to_goal is not None and to_start is not None and not hits:
+            path = np.concatenate([to_start[::-1], to_goal[1:]])
+            break
+        stats["bidirectional_fallback"] = why or why2 or f"the descents read {hits} valid nodes beyond the band"
+    if path is None:
+        return None
+    stats.pop("bidirectional_fallback", None)
+    stats.update({"u_start": float(meet.values[i]), "u_meet": float(meet.values[i]), "meeting_tries": i + 1,
+                  "descent_time_s": time.perf_counter() - t1, "band_hits": 0, "repair_pushed": 0,
+                  "repair_inserted": 0, "descent": "gradient"})
+    if not problem.path_valid(path):
+        stats["gradient_path_cost"] = problem.path_static_cost_exact(path)
+        rep = repair_path(problem, path) if supports_repair(problem) else None
+        if rep is None or rep.path is None:
+            stats["bidirectional_fallback"] = ("the gradient path cuts a corner of the valid set"
+                                               + (f" and its repair failed: {rep.message}" if rep is not None else ""))
+            return None
+        path = rep.path
+        stats["repair_pushed"], stats["repair_inserted"] = rep.pushed, rep.inserted
+    return _relaxed_plan(problem, o, path, h, deadline, stats)
+
+
+def _relaxed_plan(problem: Problem, o: FastMarchingOptions, path: np.ndarray, h: float, deadline: float,
+                  stats: dict[str, Any]) -> Plan:
+    """The exact plan of a certified path after ``o.relax_rounds`` rounds of :func:`relax_path`."""
+    stats["descent_cost"] = problem.path_static_cost_exact(path)
+    stats["relax_moves"] = 0
+    if o.relax_rounds > 0 and time.perf_counter() < deadline:
+        t2 = time.perf_counter()
+        # every kept move is two certified segments in place of two (relax_path), so the certified
+        # path stays certified without checking it again
+        relaxed, moves = relax_path(problem, path, RELAX_STEP * h, o.relax_rounds)
+        stats["relax_time_s"] = time.perf_counter() - t2
+        if moves:
+            path, stats["relax_moves"] = relaxed, moves
+    cost = problem.path_static_cost_exact(path)
+    stats["descent_points"] = len(path)
+    return Plan(status=PlanStatus.EXACT, waypoints=path, cost=cost, stats=stats)
 
 
 def _frozen_components(fld: ValueField) -> np.ndarray:
