@@ -56,9 +56,10 @@ from benchmarks.worker import _exc_message, base_row, utc_now
 
 STARTUP_TIMEOUT_S = 900.0  # imports + JIT warm-up of a worker on a slow, busy machine
 MAX_STARTUP_FAILURES = 3
-# libraries' thread pools: one thread per worker, so --jobs N uses N cores (set unless the user set them)
+# libraries' thread pools and liftbench's own (dynamics._kernels.THREADS_ENV: the lattice build, the two-ended
+# searches and marches): one thread per worker, so --jobs N uses N cores (set unless the user set them)
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-              "NUMBA_NUM_THREADS": "1"}
+              "NUMBA_NUM_THREADS": "1", "LIFTBENCH_THREADS": "1"}
 
 # ====================================================================== runner side: the watchdog pool
 

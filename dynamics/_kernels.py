@@ -110,7 +110,19 @@ def joint_positions_into(q: np.ndarray, lengths: np.ndarray, out: np.ndarray) ->
             out[r, j + 1, 1] = y
 
 
-def _cores() -> int:
+THREADS_ENV = "LIFTBENCH_THREADS"  # threads liftbench's own parallel parts may use (the runner's workers: 1)
+
+
+def usable_cores() -> int:
+    """The threads liftbench's parallel parts may use: ``LIFTBENCH_THREADS`` when set (a whole number >= 1;
+    the runner sets 1 in its workers, so that ``--jobs N`` uses N cores, as for the libraries' pools), else
+    the cores this process may run on."""
+    env = os.environ.get(THREADS_ENV, "").strip()
+    if env:
+        try:
+            return max(1, int(env))
+        except ValueError:
+            raise ValueError(f"{THREADS_ENV} must be a whole number of threads, got {env!r}") from None
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
@@ -118,13 +130,13 @@ def _static_parallel(q: np.ndarray, k: np.ndarray, out: np.ndarray) -> np.ndarra
     """:func:`_static_serial` on contiguous parts of the rows, one thread per core (rows are independent,
     so the result equals the serial one bit for bit)."""
     m = q.shape[0]
-    t = min(_cores(), max(1, m // BLOCK))
+    t = min(usable_cores(), max(1, m // BLOCK))
     if t <= 1:
         return _static_serial(q, k, out)
     if not _POOL:
         from concurrent.futures import ThreadPoolExecutor
 
-        _POOL.append(ThreadPoolExecutor(max(2, _cores()), thread_name_prefix="static-torques"))
+        _POOL.append(ThreadPoolExecutor(max(2, usable_cores()), thread_name_prefix="static-torques"))
     edges = [(m * i // t) // BLOCK * BLOCK for i in range(t)] + [m]
     parts = [(a, b) for a, b in itertools.pairwise(edges) if b > a]
     list(_POOL[0].map(lambda ab: _static_serial(q[ab[0]:ab[1]], k, out[ab[0]:ab[1]]), parts))

@@ -104,3 +104,18 @@ def test_auto_marches_from_both_ends_on_large_grids_only():
     assert not fm.use_bidirectional(big, fm.FastMarchingOptions(resolution_deg=2.0, search_direction="forward"))
     with pytest.raises(PlannerOptionError):
         get_planner("fast_marching", search_direction="both")
+
+
+def test_the_runners_workers_get_one_thread_and_so_the_one_sided_march(monkeypatch):
+    from benchmarks.pool import THREAD_ENV
+    from dynamics._kernels import THREADS_ENV
+
+    assert THREAD_ENV[THREADS_ENV] == "1"
+    big = load_scenario("heavy-lift")
+    monkeypatch.setenv(THREADS_ENV, "1")
+    assert fm.cores() == 1 and not fm.use_bidirectional(big, fm.FastMarchingOptions(resolution_deg=2.0))
+    monkeypatch.setenv(THREADS_ENV, "3")
+    assert fm.cores() == 3 and fm.use_bidirectional(big, fm.FastMarchingOptions(resolution_deg=2.0))
+    monkeypatch.setenv(THREADS_ENV, "two")
+    with pytest.raises(ValueError, match=THREADS_ENV):
+        fm.cores()

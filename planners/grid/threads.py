@@ -11,14 +11,17 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
+from dynamics._kernels import usable_cores
+
 _pool: ThreadPoolExecutor | None = None
 _pool_pid = -1
 _lock = threading.Lock()
 
 
 def cores() -> int:
-    """The cores this process may run on."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    """The threads the lattice planners' parallel parts may use (:func:`dynamics._kernels.usable_cores`:
+    ``LIFTBENCH_THREADS``, 1 in the runner's workers, else the cores this process may run on)."""
+    return usable_cores()
 
 
 def shared_pool() -> ThreadPoolExecutor:
