@@ -393,18 +393,22 @@ def grid_of(problem: Problem, h: float, align_goal: bool = True) -> tuple[np.nda
 
 def _start_box(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h: float) -> np.ndarray:
     """Flat indices of the nodes within ``WATCH_CELLS`` of the start's cell (its corners included)."""
-    m = np.asarray(shape)
-    k0 = np.clip(np.floor((np.asarray(problem.start, float) - q_lo) / h).astype(np.int64), 0, np.maximum(m - 2, 0))
-    axes = [np.arange(max(k - WATCH_CELLS, 0), min(k + 2 + WATCH_CELLS, mm)) for k, mm in zip(k0, m, strict=True)]
-    grid = np.meshgrid(*axes, indexing="ij")
-    return np.ravel_multi_index(tuple(g.reshape(-1) for g in grid), shape).astype(np.int64)
+    flat = np.zeros(1, np.int64)
+    stride = 1
+    for a in range(len(shape) - 1, -1, -1):  # C order: the last axis varies fastest
+        k = min(max(math.floor((float(problem.start[a]) - float(q_lo[a])) / h), 0), max(shape[a] - 2, 0))
+        ax = np.arange(max(k - WATCH_CELLS, 0), min(k + 2 + WATCH_CELLS, shape[a]), dtype=np.int64) * stride
+        flat = (ax[:, None] + flat[None, :]).reshape(-1)
+        stride *= shape[a]
+    return flat
 
 
 def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
             deadline: float | None = None, reached: np.ndarray | None = None,
-            ends: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray | None, str]:
+            ends: tuple[np.ndarray, np.ndarray] | None = None, u0: float | None = None
+            ) -> tuple[np.ndarray | None, str]:
     """The path from the start down u to the goal, (k, n) rad, or (None, reason); ``ends`` = (from, to)
-    instead of (start, goal): to must be the field's source.
+    instead of (start, goal): to must be the field's source; ``u0``: u at the first end, if known.
 
     Compiled (:func:`planners.grid.fmm_descent.descend_kernel`): gradients are finite
     differences interpolated where the descent goes, not full-grid arrays. The number of
@@ -418,7 +422,7 @@ def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
     step = step_fraction * h
     start = np.asarray(problem.start if ends is None else ends[0], float).copy()
     goal = np.asarray(problem.goal if ends is None else ends[1], float)
-    u0 = field_.value(start)
+    u0 = field_.value(start) if u0 is None else float(u0)
     length_bound = 4.0 * u0 / max(field_.stats.get("rate_floor", 1e-12), 1e-300)
     max_steps = int(min(length_bound / step, 50 * sum(field_.shape) / step_fraction)) + 10
     lo, hi = np.asarray(problem.q_min, float), np.asarray(problem.q_max, float)
@@ -519,9 +523,10 @@ class FastMarchingPlanner(Planner):
         bound = _path_bound(problem, o, deadline, stats) if o.narrow_band and not compiled else math.inf
         # the descent reads nodes up to ~2 cells around its points, and u falls along it: the band must
         # also hold the start's neighbourhood, u(start) + about 2 sqrt(n) h c(start)
-        c_start = float(problem.static_cost_rate(np.asarray(problem.start, float)))
-        margin = BAND_START_CELLS * math.sqrt(problem.n) * h * c_start
-        narrow = BAND_FACTOR * bound + margin if math.isfinite(bound) else 0.0
+        narrow = 0.0
+        if math.isfinite(bound):
+            c_start = float(problem.static_cost_rate(np.asarray(problem.start, float)))
+            narrow = BAND_FACTOR * bound + BAND_START_CELLS * math.sqrt(problem.n) * h * c_start
         stop = compiled and o.narrow_band  # the compiled march stops once the start's neighbourhood is frozen
         try:
             fld = value_function(problem, h, o.order, deadline, narrow=narrow, engine=o.engine, stop_at_start=stop)
@@ -531,7 +536,8 @@ class FastMarchingPlanner(Planner):
         stats.update({**fld.stats, "resolution_deg": float(o.resolution_deg), "order": o.order})
         t1 = time.perf_counter()
         u_start = fld.value(problem.start)
-        path, why = descend(problem, fld, o.step_fraction, deadline) if np.isfinite(u_start) else (None, "")
+        path, why = (descend(problem, fld, o.step_fraction, deadline, u0=u_start) if np.isfinite(u_start)
+                         else (None, ""))
         if (narrow or stop) and (not np.isfinite(u_start) or fld.stats.get("band_hits", 0) > 0):
             # a valid node the descent reads is inf: cut off by the band, or in a pocket the front never
             # reaches (no node of its connected component is frozen; inf in the unbounded run too)
@@ -557,7 +563,8 @@ class FastMarchingPlanner(Planner):
                           "narrow_band": stats["narrow_band"]})
             t1 = time.perf_counter()
             u_start = fld.value(problem.start)
-            path, why = descend(problem, fld, o.step_fraction, deadline) if np.isfinite(u_start) else (None, "")
+            path, why = (descend(problem, fld, o.step_fraction, deadline, u0=u_start) if np.isfinite(u_start)
+                         else (None, ""))
         stats["u_start"] = u_start
         if not np.isfinite(u_start):
             return Plan(status=PlanStatus.FAILED, stats=stats,
