@@ -244,12 +244,12 @@ def resolution_series(problem: Problem, resolutions_deg: list[float],
                       time_limit_s: float = 300.0) -> dict[str, list[float]]:
     """Static cost (exact closed form of the returned path) against resolution, label -> costs (nan on failure).
 
-    Default planners: dijkstra full, dijkstra extended, fast_marching (the figure of
-    :mod:`benchmarks.report.optimum_plot`).
+    Default planners: dijkstra full, dijkstra extended, fast_marching one-sided at every spacing (one
+    scheme's convergence; the figure of :mod:`benchmarks.report.optimum_plot`).
     """
     planners = planners or (("dijkstra full", {"planner": "dijkstra", "connectivity": "full"}),
                             ("dijkstra extended", {"planner": "dijkstra", "connectivity": "extended"}),
-                            ("fast_marching", {"planner": "fast_marching"}))
+                            ("fast_marching", {"planner": "fast_marching", "search_direction": "forward"}))
     out: dict[str, list[float]] = {}
     for label, spec in planners:
         opts = dict(spec)
