@@ -50,7 +50,7 @@ def test_the_meeting_equals_the_least_sum_of_the_unbounded_fields():
         assert 0 < fin.sum() < np.isfinite(full.u).sum()  # each front stopped early ...
         assert np.array_equal(banded.u[fin], full.u[fin]) and np.all(banded.u[fin] <= b)  # ... exactly
     rate = fm.evaluate_nodes(p, shape, q_lo, h)[1].reshape(shape)
-    c_mid = fm.meeting_bands(p, h)[2]
+    c_mid = fm.meeting_bands(p, h).c_mid
     slack = fm.MEET_SLACK_CELLS * math.sqrt(p.n) * h * np.maximum(rate, c_mid)
     total = np.where((full_g.u + slack <= b_goal) & (full_s.u + slack <= b_start), full_g.u + full_s.u, np.inf)
     assert meet.values[0] == total.min()
@@ -119,3 +119,25 @@ def test_the_runners_workers_get_one_thread_and_so_the_one_sided_march(monkeypat
     monkeypatch.setenv(THREADS_ENV, "two")
     with pytest.raises(ValueError, match=THREADS_ENV):
         fm.cores()
+
+
+def test_the_source_check_agrees_with_the_march_kernel():
+    """``has_source`` decides from a box around the point what the compiled march finds on the whole grid."""
+    from planners.grid import fmm_kernel as fk
+
+    rng = np.random.default_rng(3)
+    seen = {True: 0, False: 0}
+    for t in range(300):
+        n = int(rng.integers(1, 4))
+        shape = tuple(int(m) for m in rng.integers(4, 9, size=n))
+        h = 0.1
+        q_lo = np.zeros(n)
+        valid = rng.random(shape) < rng.choice([0.15, 0.5, 0.9])
+        point = rng.uniform(-0.1, (np.array(shape) - 1) * h + 0.1)
+        rate = np.ones(valid.size)
+        _, status, _ = fk.point_source_march(valid.reshape(-1), rate, shape, q_lo, h, point,
+                                             fm.source_radius(h, n), 1e-6, 1)
+        got = fm.has_source(valid, q_lo, h, point)
+        assert got == (status != fk.NO_SOURCE), (t, shape, point)
+        seen[got] += 1
+    assert min(seen.values()) > 20  # both outcomes exercised

@@ -54,7 +54,11 @@ against 0.35 s one-sided, shelf 0.21 against 0.26 s). ``stats["u_start"]`` is th
 error is the two sources' (about twice the one-sided value's on the constant-rate test), so
 :func:`benchmarks.optimum.estimate_optimum` extrapolates the one-sided values (``search_direction =
 "forward"``). If the fronts do not meet, or a descent from the best four meeting nodes fails, the planner
-marches one-sided (``stats["bidirectional_fallback"]`` says why).
+marches one-sided (``stats["bidirectional_fallback"]`` says why). "auto" marches from both ends only where
+the coarse fields predict a gain (the one-sided march covering most of the grid, the larger front at most
+``BIDIRECTIONAL_MAX_SHARE`` of it): on 15 generated lift-3r, shelf-3r and clutter-3r problems at 2 deg the
+two fronts were no faster than the one-sided march (1.00-1.08x, geometric mean), since two marches at once
+each ran 1.2-1.5x slower than alone on this VM and the meeting scan costs 30-40 ms.
 
 Path. From the start, steps of ``step_fraction`` x h against the gradient of u (second-order
 Runge-Kutta on the normalised field), the gradient being interpolated (multilinear) from
@@ -123,6 +127,13 @@ SEARCH_DIRECTIONS = ("auto", "forward", "bidirectional")  # the march from the g
 # fields (BOUND_COARSENING x the spacing) is too rough to pay (shelf at 4 deg: one front 190 k nodes, the
 # one-sided march 157 k)
 BIDIRECTIONAL_MIN_NODES = 1_000_000
+# "auto" marches from both ends only where the coarse grid predicts a gain: the one-sided march would freeze at
+# least BIDIRECTIONAL_MIN_ONE_SIDED of the grid, and the larger front at most BIDIRECTIONAL_MAX_SHARE of the
+# one-sided march's nodes. Calibrated on 15 lift-3r, shelf-3r and clutter-3r problems and the shipped scenes
+# at 2 deg: elsewhere the two fronts were no faster (geometric mean 1.00-1.08 x the one-sided march; two
+# marches at once ran 1.2-1.5x slower each on this VM than alone, and the meeting scan costs 30-40 ms)
+BIDIRECTIONAL_MIN_ONE_SIDED = 0.6
+BIDIRECTIONAL_MAX_SHARE = 0.6
 MEET_SLACK_CELLS = 1.5  # a meeting node's values lie this many cells' cost (sqrt(n) h c) below its bands
 MEET_EXCESS = 0.02  # the two fronts' bounds add up to this much over the coarse fields' least sum
 MEET_CANDIDATES = 16  # best meeting nodes kept ...
@@ -157,7 +168,8 @@ class FastMarchingOptions(PlannerOptions):
             from both ends at once on two cores, each front to its share of the optimum's coarse
             estimate, the path through the best meeting node; see :func:`march_both`) or "auto"
             (bidirectional with the compiled engine and the band, on grids of
-            ``BIDIRECTIONAL_MIN_NODES`` and more, on a machine of two cores or more; forward otherwise).
+            ``BIDIRECTIONAL_MIN_NODES`` and more, on two cores or more, where the coarse grid predicts a
+            gain: see ``BIDIRECTIONAL_MAX_SHARE``; forward otherwise).
     """
 
     resolution_deg: float = 3.0
@@ -319,7 +331,7 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     valid, rate = nodes if nodes is not None else evaluate_nodes(problem, shape, q_lo, h, deadline)
     t_nodes = time.perf_counter() - t0
     n = len(shape)
-    r0 = h * max(1.0, 0.5 * math.sqrt(n) * 1.01)
+    r0 = source_radius(h, n)
     vmask = valid.reshape(shape)
     cmax = float(rate[valid].max()) if valid.any() else 1.0
     floor = RATE_FLOOR * cmax if cmax > 0 else 1.0
@@ -382,6 +394,44 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     if fallback:
         stats["order_fallback"] = f"order 2 failed ({fallback}); order 1 used"
     return ValueField(shape=tuple(shape), q_lo=q_lo, h=h, valid=vmask, u=u, order=used, stats=stats, rate=rate)
+
+
+def source_radius(h: float, n: int) -> float:
+    """r0, rad: the radius of the source's sphere on a grid of spacing h in n dimensions (see the module docstring)."""
+    return h * max(1.0, 0.5 * math.sqrt(n) * 1.01)
+
+
+def has_source(valid: np.ndarray, q_lo: np.ndarray, h: float, point: np.ndarray) -> bool:
+    """Whether a march from ``point`` has a source on this grid: a valid node on its sphere (phi = 0), or
+    two valid axis neighbours on either side of it (the compiled kernel's and scikit-fmm's rule), checked
+    on the box of nodes around the sphere. ``valid``: (shape) bool."""
+    shape = valid.shape
+    n = len(shape)
+    r0 = source_radius(h, n)
+    x = (np.asarray(point, float) - q_lo) / h
+    reach = math.ceil(r0 / h) + 2
+    lo = [max(math.floor(x[a]) - reach, 0) for a in range(n)]
+    hi = [min(math.floor(x[a]) + reach + 2, shape[a]) for a in range(n)]
+    if any(b <= a for a, b in zip(lo, hi, strict=True)):
+        return False
+    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
+    d2 = np.zeros(tuple(b - a for a, b in zip(lo, hi, strict=True)))
+    for a in range(n):
+        sh = [1] * n
+        sh[a] = hi[a] - lo[a]
+        d2 = d2 + ((q_lo[a] + np.arange(lo[a], hi[a]) * h - point[a]) ** 2).reshape(sh)
+    phi = np.sqrt(d2) - r0
+    ok = valid[box]
+    if np.any(ok & (phi == 0)):
+        return True
+    for a in range(n):
+        i = [slice(None)] * n
+        j = [slice(None)] * n
+        i[a], j[a] = slice(0, -1), slice(1, None)
+        i, j = tuple(i), tuple(j)
+        if np.any(ok[i] & ok[j] & (phi[i] * phi[j] < 0)):
+            return True
+    return False
 
 
 def grid_of(problem: Problem, h: float, align_goal: bool = True) -> tuple[np.ndarray, tuple[int, ...]]:
@@ -517,7 +567,8 @@ class FastMarchingPlanner(Planner):
                             message=f"time limit ({budget.time_limit_s:g} s) reached while evaluating the grid")
             if plan is not None:
                 return plan
-            stats = {k: stats[k] for k in ("bidirectional_fallback", "bound_cost", "bound_time_s") if k in stats}
+            kept = ("bidirectional_fallback", "bidirectional_share", "bands_time_s")
+            stats = {k: stats[k] for k in kept if k in stats}
         stats["search_direction"] = "forward"
         compiled = o.engine == "compiled"
         bound = _path_bound(problem, o, deadline, stats) if o.narrow_band and not compiled else math.inf
@@ -642,10 +693,29 @@ class Meeting:
     bands_time_s: float
 
 
+@dataclass(frozen=True)
+class Bands:
+    """The fronts' bounds of :func:`march_both`, from the coarse fields (:func:`meeting_bands`).
+
+    Attributes:
+        start, goal: B_start, B_goal, (N·m)^2·rad.
+        c_mid: the cost rate at the coarse meeting node, (N·m)^2.
+        share: the larger front's nodes over the one-sided march's (both counted on the coarse grid):
+            the predicted march time of the two fronts on two cores, relative to the one-sided march.
+        one_sided: the one-sided march's share of the grid's nodes (coarse grid).
+    """
+
+    start: float
+    goal: float
+    c_mid: float
+    share: float
+    one_sided: float = 1.0
+
+
 def meeting_bands(problem: Problem, resolution_rad: float, order: int = 2,
-                  deadline: float | None = None) -> tuple[float, float, float] | None:
-    """(B_start, B_goal, c_mid): the bounds of the two fronts of :func:`march_both`, or None when the coarse
-    fields do not meet (start and goal not connected at that spacing).
+                  deadline: float | None = None) -> Bands | None:
+    """The bounds of the two fronts of :func:`march_both` (:class:`Bands`), or None when the coarse
+    fields do not meet (start and goal not connected at that spacing, or an end without a source there).
 
     From the two value functions on the grid of ``BOUND_COARSENING`` x the spacing (each a whole march,
     a few ms): their least sum mu' estimates the optimum, and the split a mu' + (1 - a) mu' of
@@ -660,10 +730,11 @@ def meeting_bands(problem: Problem, resolution_rad: float, order: int = 2,
     nodes = evaluate_nodes(problem, shc, qc, hc, deadline)
     start = np.asarray(problem.start, float)
     try:
-        ug = value_function(problem, hc, order, deadline, nodes=nodes).u.reshape(-1)
+        fg = value_function(problem, hc, order, deadline, nodes=nodes)
         us = value_function(problem, hc, order, deadline, nodes=nodes, source=start).u.reshape(-1)
     except ValueError:
         return None
+    ug = fg.u.reshape(-1)
     tot = ug + us
     k = int(np.argmin(tot))
     mu = float(tot[k])
@@ -673,14 +744,17 @@ def meeting_bands(problem: Problem, resolution_rad: float, order: int = 2,
     s_sorted, g_sorted = np.sort(us[np.isfinite(us)]), np.sort(ug[np.isfinite(ug)])
     a = np.linspace(0.05, 0.95, 91)
     worst = np.maximum(np.searchsorted(s_sorted, a * T), np.searchsorted(g_sorted, (1.0 - a) * T))
-    best = float(a[int(np.argmin(worst))])
+    i = int(np.argmin(worst))
+    best = float(a[i])
+    one_sided = int(np.searchsorted(g_sorted, fg.value(start), side="right"))  # it stops at about u(start)
     c_mid = float(nodes[1][k])
     m = (MEET_SLACK_CELLS + 0.5) * math.sqrt(problem.n) * float(resolution_rad) * c_mid
-    return best * T + m, (1.0 - best) * T + m, c_mid
+    return Bands(start=best * T + m, goal=(1.0 - best) * T + m, c_mid=c_mid, share=float(worst[i]) / max(one_sided, 1),
+                 one_sided=one_sided / ug.size)
 
 
 def march_both(problem: Problem, resolution_rad: float, order: int = 2,
-               deadline: float | None = None) -> Meeting | None:
+               deadline: float | None = None, bands: Bands | None = None) -> Meeting | None:
     """The value functions to the goal and to the start at once, on two threads, each front stopped at its
     bound (:func:`meeting_bands`), and the nodes where they meet best; None when the coarse fields do not meet.
 
@@ -695,14 +769,17 @@ def march_both(problem: Problem, resolution_rad: float, order: int = 2,
     q_lo, shape = grid_of(problem, h)
     check_grid_memory(shape, 2 * (FMM_BYTES_PER_NODE + 8 * len(shape)), "bidirectional fast marching grid")
     t0 = time.perf_counter()
-    bands = meeting_bands(problem, h, order, deadline)
+    bands = meeting_bands(problem, h, order, deadline) if bands is None else bands
     if bands is None:
         return None
-    b_start, b_goal, c_mid = bands
+    b_start, b_goal, c_mid = bands.start, bands.goal, bands.c_mid
     t_bands = time.perf_counter() - t0
     nodes = evaluate_nodes(problem, shape, q_lo, h, deadline)
     t_nodes = time.perf_counter() - t0 - t_bands
     start = np.asarray(problem.start, float)
+    vgrid = nodes[0].reshape(shape)
+    if not (has_source(vgrid, q_lo, h, start) and has_source(vgrid, q_lo, h, np.asarray(problem.goal, float))):
+        return None  # a front would have no source (the one-sided march needs none at the start)
     fut = shared_pool().submit(value_function, problem, h, order, deadline, True, b_start, nodes, "compiled", False,
                                start)
     try:
@@ -729,14 +806,29 @@ def _solve_bidirectional(problem: Problem, o: FastMarchingOptions, deadline: flo
     """The plan from :func:`march_both`, or None to march forward (why: stats["bidirectional_fallback"])."""
     h = float(np.deg2rad(o.resolution_deg))
     t0 = time.perf_counter()
+    bands = meeting_bands(problem, h, o.order, deadline)
+    stats["bands_time_s"] = time.perf_counter() - t0
+    if bands is None:
+        stats["bidirectional_fallback"] = f"the coarse fields ({BOUND_COARSENING} x the spacing) do not meet"
+        return None
+    stats["bidirectional_share"] = bands.share
+    stats["one_sided_share"] = bands.one_sided
+    if o.search_direction == "auto" and (bands.share > BIDIRECTIONAL_MAX_SHARE
+                                         or bands.one_sided < BIDIRECTIONAL_MIN_ONE_SIDED):
+        stats["bidirectional_fallback"] = (
+            f"no gain predicted on the coarse grid: the one-sided march would freeze {bands.one_sided:.2f} of it "
+            f"(two fronts from {BIDIRECTIONAL_MIN_ONE_SIDED:g} on), the larger front {bands.share:.2f} x its nodes "
+            f"(up to {BIDIRECTIONAL_MAX_SHARE:g})")
+        return None
     try:
-        meet = march_both(problem, h, o.order, deadline)
+        meet = march_both(problem, h, o.order, deadline, bands=bands)
     except ValueError as exc:  # the goal's or the start's neighbours all invalid, or the grid too large twice
         stats["bidirectional_fallback"] = str(exc)
         return None
     if meet is None:
-        stats["bidirectional_fallback"] = f"the coarse fields ({BOUND_COARSENING} x the spacing) do not meet"
+        stats["bidirectional_fallback"] = "the start's or the goal's front has no source on this grid"
         return None
+    meet.bands_time_s = stats["bands_time_s"]
     t_march = time.perf_counter() - t0 - meet.bands_time_s
     fg, fs = meet.to_goal, meet.to_start
     stats.update({**fg.stats, "resolution_deg": float(o.resolution_deg), "order": o.order,
