@@ -727,6 +727,7 @@ def meeting_bands(problem: Problem, resolution_rad: float, order: int = 2,
     """
     hc = BOUND_COARSENING * float(resolution_rad)
     qc, shc = grid_of(problem, hc)
+    check_grid_memory(shc, 2 * (FMM_BYTES_PER_NODE + 8 * len(shc)), "coarse fast marching grid")
     nodes = evaluate_nodes(problem, shc, qc, hc, deadline)
     start = np.asarray(problem.start, float)
     try:
@@ -806,7 +807,13 @@ def _solve_bidirectional(problem: Problem, o: FastMarchingOptions, deadline: flo
     """The plan from :func:`march_both`, or None to march forward (why: stats["bidirectional_fallback"])."""
     h = float(np.deg2rad(o.resolution_deg))
     t0 = time.perf_counter()
-    bands = meeting_bands(problem, h, o.order, deadline)
+    _, shape = grid_of(problem, h)
+    try:  # before anything is evaluated: the two fronts need twice the one-sided march's memory
+        check_grid_memory(shape, 2 * (FMM_BYTES_PER_NODE + 8 * len(shape)), "bidirectional fast marching grid")
+        bands = meeting_bands(problem, h, o.order, deadline)
+    except ValueError as exc:
+        stats["bidirectional_fallback"] = str(exc)
+        return None
     stats["bands_time_s"] = time.perf_counter() - t0
     if bands is None:
         stats["bidirectional_fallback"] = f"the coarse fields ({BOUND_COARSENING} x the spacing) do not meet"
