@@ -6,12 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from test_optimum import constant_rate_problem
+from test_optimum import constant_rate_problem, walled_problem
 
 from benchmarks.scenarios import load_scenario
 from planners.base import PlannerOptionError, PlanStatus, get_planner
 from planners.grid import fast_marching as fm
-from planners.problem import Problem
 
 D2R = math.pi / 180
 
@@ -78,14 +77,7 @@ def test_bidirectional_agrees_with_the_forward_march(scenario):
 
 
 def test_when_the_fronts_cannot_meet_there_are_no_bands_and_the_planner_marches_forward():
-    class Wall(Problem):
-        def is_valid(self, q):
-            q = np.asarray(q, float)
-            return self.in_bounds(q) & ~((q[..., 0] > 10 * D2R) & (q[..., 0] < 30 * D2R))
-
-    base = constant_rate_problem()
-    p = Wall(**{f: getattr(base, f) for f in ("arm", "q_min", "q_max", "tau_max", "start", "goal",
-                                              "length_weight")})
+    p = walled_problem(10, 30)
     assert fm.meeting_bands(p, 2 * D2R) is None and fm.march_both(p, 2 * D2R) is None
     # a problem of its own validity is not marched from both ends (forward, which says why it failed)
     assert not fm.use_bidirectional(p, fm.FastMarchingOptions(search_direction="bidirectional"))

@@ -127,15 +127,21 @@ def test_fast_marching_value_agrees_with_its_own_path_and_converges_on_a_smooth_
     assert d1 > 0 and d2 > 0 and d1 / d2 >= 2.0
 
 
-def test_fast_marching_disconnected_start_and_goal_fail_with_the_reason():
+def walled_problem(lo_deg: float, hi_deg: float) -> Problem:
+    """The constant-rate problem with a wall lo < q1 < hi (degrees) between start and goal: not connected."""
+
     class Wall(Problem):
         def is_valid(self, q):
             q = np.asarray(q, float)
-            return self.in_bounds(q) & ~((q[..., 0] > 10 * D2R) & (q[..., 0] < 20 * D2R))
+            return self.in_bounds(q) & ~((q[..., 0] > lo_deg * D2R) & (q[..., 0] < hi_deg * D2R))
 
     base = constant_rate_problem()
-    p = Wall(**{f: getattr(base, f) for f in ("arm", "q_min", "q_max", "tau_max", "start", "goal",
-                                              "length_weight")})
+    return Wall(**{f: getattr(base, f) for f in ("arm", "q_min", "q_max", "tau_max", "start", "goal",
+                                                 "length_weight")})
+
+
+def test_fast_marching_disconnected_start_and_goal_fail_with_the_reason():
+    p = walled_problem(10, 20)
     plan = get_planner("fast_marching", resolution_deg=3).plan(p)
     assert plan.status is PlanStatus.FAILED and "not connected" in plan.message
     d = get_planner("dijkstra", resolution_deg=3).plan(p)

@@ -58,7 +58,8 @@ marches one-sided (``stats["bidirectional_fallback"]`` says why). "auto" marches
 the coarse fields predict a gain (the one-sided march covering most of the grid, the larger front at most
 ``BIDIRECTIONAL_MAX_SHARE`` of it): on 15 generated lift-3r, shelf-3r and clutter-3r problems at 2 deg the
 two fronts were no faster than the one-sided march (1.00-1.08x, geometric mean), since two marches at once
-each ran 1.2-1.5x slower than alone on this VM and the meeting scan costs 30-40 ms.
+each ran 1.2-1.5x slower than alone on this VM and the meeting scan then cost 30-40 ms (over the whole
+grid; now over the nodes both fronts froze: 9 ms on heavy-lift).
 
 Path. From the start, steps of ``step_fraction`` x h against the gradient of u (second-order
 Runge-Kutta on the normalised field), the gradient being interpolated (multilinear) from
@@ -131,7 +132,7 @@ BIDIRECTIONAL_MIN_NODES = 1_000_000
 # least BIDIRECTIONAL_MIN_ONE_SIDED of the grid, and the larger front at most BIDIRECTIONAL_MAX_SHARE of the
 # one-sided march's nodes. Calibrated on 15 lift-3r, shelf-3r and clutter-3r problems and the shipped scenes
 # at 2 deg: elsewhere the two fronts were no faster (geometric mean 1.00-1.08 x the one-sided march; two
-# marches at once ran 1.2-1.5x slower each on this VM than alone, and the meeting scan costs 30-40 ms)
+# marches at once ran 1.2-1.5x slower each on this VM than alone, and the meeting scan then cost 30-40 ms, 9 ms now)
 BIDIRECTIONAL_MIN_ONE_SIDED = 0.6
 BIDIRECTIONAL_MAX_SHARE = 0.6
 MEET_SLACK_CELLS = 1.5  # a meeting node's values lie this many cells' cost (sqrt(n) h c) below its bands
@@ -364,11 +365,7 @@ def value_function(problem: Problem, resolution_rad: float, order: int = 2,
     else:
         import skfmm
 
-        d2 = np.zeros(shape)
-        for a in range(n):
-            sh = [1] * n
-            sh[a] = shape[a]
-            d2 += ((q_lo[a] + np.arange(shape[a]) * h - src[a]) ** 2).reshape(sh)
+        d2 = _distance2(q_lo, h, [0] * n, list(shape), src)
         phi = np.sqrt(d2, out=d2)
         phi -= r0
         speed = 1.0 / np.maximum(rate.reshape(shape), floor)
@@ -414,14 +411,8 @@ def has_source(valid: np.ndarray, q_lo: np.ndarray, h: float, point: np.ndarray)
     hi = [min(math.floor(x[a]) + reach + 2, shape[a]) for a in range(n)]
     if any(b <= a for a, b in zip(lo, hi, strict=True)):
         return False
-    box = tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))
-    d2 = np.zeros(tuple(b - a for a, b in zip(lo, hi, strict=True)))
-    for a in range(n):
-        sh = [1] * n
-        sh[a] = hi[a] - lo[a]
-        d2 = d2 + ((q_lo[a] + np.arange(lo[a], hi[a]) * h - point[a]) ** 2).reshape(sh)
-    phi = np.sqrt(d2) - r0
-    ok = valid[box]
+    phi = np.sqrt(_distance2(q_lo, h, lo, hi, point)) - r0
+    ok = valid[tuple(slice(a, b) for a, b in zip(lo, hi, strict=True))]
     if np.any(ok & (phi == 0)):
         return True
     for a in range(n):
@@ -432,6 +423,18 @@ def has_source(valid: np.ndarray, q_lo: np.ndarray, h: float, point: np.ndarray)
         if np.any(ok[i] & ok[j] & (phi[i] * phi[j] < 0)):
             return True
     return False
+
+
+def _distance2(q_lo: np.ndarray, h: float, lo: list[int], hi: list[int], point: np.ndarray) -> np.ndarray:
+    """||q - point||^2 over the nodes lo <= k < hi (per axis) of the grid q_lo + k h, summed over the axes in
+    order (as scikit-fmm's phi was built: the same floats)."""
+    n = len(lo)
+    d2 = np.zeros(tuple(b - a for a, b in zip(lo, hi, strict=True)))
+    for a in range(n):
+        sh = [1] * n
+        sh[a] = hi[a] - lo[a]
+        d2 += ((q_lo[a] + np.arange(lo[a], hi[a]) * h - point[a]) ** 2).reshape(sh)
+    return d2
 
 
 def grid_of(problem: Problem, h: float, align_goal: bool = True) -> tuple[np.ndarray, tuple[int, ...]]:
@@ -659,8 +662,10 @@ class FastMarchingPlanner(Planner):
 
 def use_bidirectional(problem: Problem, o: FastMarchingOptions) -> bool:
     """Whether the planner marches from both ends (``o.search_direction``, see :class:`FastMarchingOptions`):
-    never with scikit-fmm, with a problem of its own validity (the band's bound is a lattice path) or on one
-    core; "auto" also needs the band and ``BIDIRECTIONAL_MIN_NODES`` grid nodes."""
+    never with scikit-fmm, on one thread, or for a problem with its own validity or cost rate (the corner
+    repair and the source check are the stock problem's; such problems march one-sided, as before); "auto"
+    also needs the band and ``BIDIRECTIONAL_MIN_NODES`` grid nodes (the coarse grid then decides, see
+    ``BIDIRECTIONAL_MAX_SHARE``)."""
     if o.search_direction == "forward" or o.engine != "compiled" or cores() < 2:
         return False
     if type(problem).is_valid is not Problem.is_valid or type(problem).static_cost_rate is not Problem.static_cost_rate:
@@ -676,13 +681,13 @@ class Meeting:
     """The two fields of :func:`march_both` and where they meet.
 
     Attributes:
-        to_goal, to_start: the value functions to the goal and to the start (each frozen up to ``band``).
+        to_goal, to_start: the value functions to the goal and to the start (each frozen up to its bound).
         values: (k,) u_goal + u_start at the k best meeting nodes, (N·m)^2·rad, least first (empty: the
             fronts did not meet).
         nodes: (k, n) rad, those nodes: each has both values at least ``MEET_SLACK_CELLS`` cells' cost
             below their bounds (the descents read the cells around their points).
         bands: (B_start, B_goal), the fronts' bounds (:func:`meeting_bands`), (N·m)^2·rad.
-        bands_time_s: seconds to find them.
+        nodes_time_s: seconds to evaluate the grid's nodes (once, for both fronts).
     """
 
     to_goal: ValueField
@@ -690,7 +695,7 @@ class Meeting:
     values: np.ndarray
     nodes: np.ndarray
     bands: tuple[float, float]
-    bands_time_s: float
+    nodes_time_s: float
 
 
 @dataclass(frozen=True)
@@ -709,7 +714,7 @@ class Bands:
     goal: float
     c_mid: float
     share: float
-    one_sided: float = 1.0
+    one_sided: float
 
 
 def meeting_bands(problem: Problem, resolution_rad: float, order: int = 2,
@@ -720,7 +725,7 @@ def meeting_bands(problem: Problem, resolution_rad: float, order: int = 2,
     From the two value functions on the grid of ``BOUND_COARSENING`` x the spacing (each a whole march,
     a few ms): their least sum mu' estimates the optimum, and the split a mu' + (1 - a) mu' of
     T = (1 + ``MEET_EXCESS``) mu' that freezes the fewest nodes in the larger of the two fronts (counted
-    on the coarse grid) gives B_start = a T + m, B_goal = (1 - a) T + m, m = (``MEET_SLACK_CELLS`` + 1)
+    on the coarse grid) gives B_start = a T + m, B_goal = (1 - a) T + m, m = (``MEET_SLACK_CELLS`` + 1/2)
     sqrt(n) h c_mid, c_mid the cost rate at the coarse meeting node. The split matters: a front from an
     end in a cheap basin (a start hanging low) covers most of the grid within half the optimum (shelf,
     2 deg: 1.03 M nodes at a = 1/2 against 0.64 M at a = 0.3; the one-sided march 1.14 M).
@@ -754,10 +759,19 @@ def meeting_bands(problem: Problem, resolution_rad: float, order: int = 2,
                  one_sided=one_sided / ug.size)
 
 
+def check_both_memory(problem: Problem, h: float) -> tuple[np.ndarray, tuple[int, ...]]:
+    """The grid of spacing h (:func:`grid_of`); raises :func:`check_grid_memory`'s ValueError when the two fronts'
+    arrays (twice the one-sided march's) would pass the memory limit."""
+    q_lo, shape = grid_of(problem, h)
+    check_grid_memory(shape, 2 * (FMM_BYTES_PER_NODE + 8 * len(shape)), "bidirectional fast marching grid")
+    return q_lo, shape
+
+
 def march_both(problem: Problem, resolution_rad: float, order: int = 2,
                deadline: float | None = None, bands: Bands | None = None) -> Meeting | None:
     """The value functions to the goal and to the start at once, on two threads, each front stopped at its
-    bound (:func:`meeting_bands`), and the nodes where they meet best; None when the coarse fields do not meet.
+    bound (:func:`meeting_bands`, or ``bands``), and the nodes where they meet best; None when the coarse fields
+    do not meet or an end has no source on the grid (:func:`has_source`).
 
     Along an optimal path u_start + u_goal = J (on the grid, up to its error), and its point where
     u_start = B_start - m has u_goal <= B_goal - m when B_start + B_goal >= J + 2 m: the two frozen
@@ -767,16 +781,14 @@ def march_both(problem: Problem, resolution_rad: float, order: int = 2,
     same optimal path from its two ends. The nodes are evaluated once, for both fronts.
     """
     h = float(resolution_rad)
-    q_lo, shape = grid_of(problem, h)
-    check_grid_memory(shape, 2 * (FMM_BYTES_PER_NODE + 8 * len(shape)), "bidirectional fast marching grid")
-    t0 = time.perf_counter()
+    q_lo, shape = check_both_memory(problem, h)
     bands = meeting_bands(problem, h, order, deadline) if bands is None else bands
     if bands is None:
         return None
     b_start, b_goal, c_mid = bands.start, bands.goal, bands.c_mid
-    t_bands = time.perf_counter() - t0
+    t0 = time.perf_counter()
     nodes = evaluate_nodes(problem, shape, q_lo, h, deadline)
-    t_nodes = time.perf_counter() - t0 - t_bands
+    t_nodes = time.perf_counter() - t0
     start = np.asarray(problem.start, float)
     vgrid = nodes[0].reshape(shape)
     if not (has_source(vgrid, q_lo, h, start) and has_source(vgrid, q_lo, h, np.asarray(problem.goal, float))):
@@ -787,19 +799,16 @@ def march_both(problem: Problem, resolution_rad: float, order: int = 2,
         to_goal = value_function(problem, h, order, deadline, narrow=b_goal, nodes=nodes)
     finally:
         to_start = fut.result()
-    for f in (to_goal, to_start):
-        f.stats["node_time_s"] = t_nodes / 2  # evaluated once for the two
-    total = to_goal.u + to_start.u
-    slack = MEET_SLACK_CELLS * math.sqrt(problem.n) * h * np.maximum(nodes[1].reshape(shape), c_mid)
-    total[(to_goal.u + slack > b_goal) | (to_start.u + slack > b_start)] = np.inf
-    flat = total.reshape(-1)
-    k = min(MEET_CANDIDATES, flat.size)
-    best = np.argpartition(flat, k - 1)[:k]
-    best = best[np.argsort(flat[best], kind="stable")]
-    best = best[np.isfinite(flat[best])]
-    pts = q_lo + np.stack(np.unravel_index(best, shape), axis=1) * h
-    return Meeting(to_goal=to_goal, to_start=to_start, values=flat[best], nodes=pts, bands=(b_start, b_goal),
-                   bands_time_s=t_bands)
+    ug, us = to_goal.u.reshape(-1), to_start.u.reshape(-1)
+    both = np.flatnonzero(np.isfinite(ug) & np.isfinite(us))  # the nodes both fronts froze
+    ub, sb = ug[both], us[both]
+    slack = MEET_SLACK_CELLS * math.sqrt(problem.n) * h * np.maximum(nodes[1][both], c_mid)
+    keep = (ub + slack <= b_goal) & (sb + slack <= b_start)
+    idx, total = both[keep], ub[keep] + sb[keep]
+    best = np.lexsort((idx, total))[:MEET_CANDIDATES]  # least sum first, ties by node index
+    pts = q_lo + np.stack(np.unravel_index(idx[best], shape), axis=1) * h
+    return Meeting(to_goal=to_goal, to_start=to_start, values=total[best], nodes=pts.reshape(-1, len(shape)),
+                   bands=(b_start, b_goal), nodes_time_s=t_nodes)
 
 
 def _solve_bidirectional(problem: Problem, o: FastMarchingOptions, deadline: float,
@@ -807,9 +816,8 @@ def _solve_bidirectional(problem: Problem, o: FastMarchingOptions, deadline: flo
     """The plan from :func:`march_both`, or None to march forward (why: stats["bidirectional_fallback"])."""
     h = float(np.deg2rad(o.resolution_deg))
     t0 = time.perf_counter()
-    _, shape = grid_of(problem, h)
     try:  # before anything is evaluated: the two fronts need twice the one-sided march's memory
-        check_grid_memory(shape, 2 * (FMM_BYTES_PER_NODE + 8 * len(shape)), "bidirectional fast marching grid")
+        check_both_memory(problem, h)
         bands = meeting_bands(problem, h, o.order, deadline)
     except ValueError as exc:
         stats["bidirectional_fallback"] = str(exc)
@@ -827,21 +835,20 @@ def _solve_bidirectional(problem: Problem, o: FastMarchingOptions, deadline: flo
             f"(two fronts from {BIDIRECTIONAL_MIN_ONE_SIDED:g} on), the larger front {bands.share:.2f} x its nodes "
             f"(up to {BIDIRECTIONAL_MAX_SHARE:g})")
         return None
+    t1 = time.perf_counter()
     try:
         meet = march_both(problem, h, o.order, deadline, bands=bands)
-    except ValueError as exc:  # the goal's or the start's neighbours all invalid, or the grid too large twice
+    except ValueError as exc:  # an order-2 march that failed twice
         stats["bidirectional_fallback"] = str(exc)
         return None
     if meet is None:
         stats["bidirectional_fallback"] = "the start's or the goal's front has no source on this grid"
         return None
-    meet.bands_time_s = stats["bands_time_s"]
-    t_march = time.perf_counter() - t0 - meet.bands_time_s
     fg, fs = meet.to_goal, meet.to_start
     stats.update({**fg.stats, "resolution_deg": float(o.resolution_deg), "order": o.order,
-                  "search_direction": "bidirectional", "fmm_time_s": t_march - 2 * fg.stats["node_time_s"],
-                  "node_time_s": 2 * fg.stats["node_time_s"], "narrow_band": meet.bands[1],
-                  "narrow_band_start": meet.bands[0], "bands_time_s": meet.bands_time_s,
+                  "search_direction": "bidirectional", "fmm_time_s": time.perf_counter() - t1 - meet.nodes_time_s,
+                  "node_time_s": meet.nodes_time_s, "narrow_band": meet.bands[1],
+                  "narrow_band_start": meet.bands[0],
                   "frozen_nodes": fg.stats["frozen_nodes"] + fs.stats["frozen_nodes"],
                   "frozen_nodes_goal": fg.stats["frozen_nodes"], "frozen_nodes_start": fs.stats["frozen_nodes"],
                   "order_used": min(fg.order, fs.order)})
