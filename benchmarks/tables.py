@@ -25,12 +25,15 @@ import io
 import json
 import math
 import os
+import sys
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 from benchmarks.errors import LiftbenchError
 from benchmarks.metrics import METRICS
@@ -289,7 +292,10 @@ TABLES: dict[str, dict[str, Column]] = {
 
 
 def _missing(v: Any) -> bool:
-    if v is None or v is pd.NA:
+    if v is None:
+        return True
+    pandas = sys.modules.get("pandas")  # pd.NA exists only once pandas is imported (imported lazily: 60 MB)
+    if pandas is not None and v is pandas.NA:
         return True
     if isinstance(v, float | np.floating):
         return math.isnan(float(v))
@@ -372,6 +378,7 @@ def append_rows(path: Path, columns: Mapping[str, Column], rows: Iterable[Mappin
 
 def write_table(path: Path, columns: Mapping[str, Column], rows: pd.DataFrame | Iterable[Mapping[str, Any]]) -> None:
     """Write a whole table atomically (temporary file, fsync, rename)."""
+    import pandas as pd
     path = Path(path)
     if isinstance(rows, pd.DataFrame):
         missing = [c for c in columns if c not in rows.columns]
@@ -411,6 +418,7 @@ def repair_tail(path: Path) -> bool:
 
 def empty_frame(columns: Mapping[str, Column]) -> pd.DataFrame:
     """A frame with the declared columns and dtypes and no rows."""
+    import pandas as pd
     return pd.DataFrame({name: pd.Series([], dtype=col.dtype) for name, col in columns.items()})
 
 
@@ -429,6 +437,8 @@ def read_table(path: Path, columns: Mapping[str, Column] | None = None,
         TableError: naming the file and the column when the header differs from the
             declaration or a value does not parse as its column's dtype.
     """
+    import pandas as pd
+
     path = Path(path)
     if columns is None:
         if path.name not in TABLES:
@@ -508,6 +518,7 @@ def check_run_dir(run_dir: Path, require_summary: bool = False) -> dict[str, pd.
 
 def sweep_frame(runs: pd.DataFrame) -> pd.DataFrame:
     """The ``sweep`` JSON column expanded into one column per sweep field (missing where not applied)."""
+    import pandas as pd
     parsed = [json.loads(s) if isinstance(s, str) and s else {} for s in runs["sweep"]]
     keys: list[str] = []
     for d in parsed:

@@ -177,3 +177,29 @@ def test_reach_map_is_the_touched_blocks_dilated_by_the_neighbourhood(seed):
         near[(v[ok] >> TOUCH_SHIFT)[hit]] = True
     assert np.all(reach[near] == 1)  # sound: never skips a node that could meet
     assert np.all(seen == touched)
+
+
+def test_lazily_committed_state_equals_the_eager_one(monkeypatch):
+    """The compact layout's state, initialised block by block where each half reaches, gives the search
+    of the eagerly initialised layout: the same cost, path, counts, and (once completed) the same
+    forward g, states and parents everywhere; ends far from most of a long lattice leave most blocks
+    of both halves never initialised."""
+    from planners.grid import search_kernel as sk
+
+    rng = np.random.default_rng(11)
+    g = random_graph(rng, (3000, 5, 5), blocked=0.1)  # 75 k nodes, 73 blocks of 1024 (25 rows of 5 x 5 each)
+    a = int(np.ravel_multi_index((100, 2, 2), (3000, 5, 5)))
+    b = int(np.ravel_multi_index((400, 2, 2), (3000, 5, 5)))
+    args = dict(start_cost=[0.0], goal_cost=[0.0])
+    monkeypatch.setattr(sk, "COMPACT_NODES", 1 << 40)
+    eager = search_bidirectional(g, [a], [b], **args)
+    monkeypatch.setattr(sk, "COMPACT_NODES", 0)
+    lazy = search_bidirectional(g, [a], [b], **args)
+    assert eager.found and lazy.found
+    assert eager.extra["committed_forward"] == 1.0
+    assert lazy.extra["committed_forward"] < 0.25 and lazy.extra["committed_backward"] < 0.25
+    assert (lazy.cost, lazy.path.tolist(), lazy.expanded, lazy.generated, lazy.extra["meeting"]) == \
+        (eager.cost, eager.path.tolist(), eager.expanded, eager.generated, eager.extra["meeting"])
+    assert np.array_equal(lazy.g, eager.g) and np.array_equal(lazy.state, eager.state)
+    assert np.array_equal(lazy.parent, eager.parent)
+    assert lazy.cost == search(g, a, b).cost

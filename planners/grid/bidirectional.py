@@ -27,10 +27,16 @@ all been scanned by then.
 The returned cost is recomputed along the path in the forward direction by the kernel's own
 formula in the kernel's order, so it is bit for bit what the forward search gives for that path.
 
-Memory: two sets of per-node arrays (twice the forward search's 21 bytes per node), so
-:func:`use_bidirectional` keeps the forward search for lattices of
-:data:`planners.grid.search_kernel.COMPACT_NODES` and more (the 1 deg lattice, whose memory is a
-target of its own).
+Memory: two sets of per-node arrays. On lattices of
+:data:`planners.grid.search_kernel.COMPACT_NODES` nodes and more (g, the heap position and the
+parent's direction, 13 bytes per node) each half's arrays are committed by the system only where
+that half reaches (:func:`planners.grid.search_kernel.lazy_state`: blocks of 1024 nodes initialised
+when first reached), so two halves that meet in the middle take about what one forward search takes.
+On the 1 deg thesis-lift lattice (16.4 M nodes) each half initialises 47 % of the blocks: the plan's
+peak resident memory is 680 MB against 884 MB with both halves' arrays initialised whole (679 MB for
+the forward search), and the solve takes 5.2-5.5 s against 9.9 s forward. At the end the backward
+half's arrays are dropped and the forward half's unreached blocks initialised, so the returned g,
+pos and parent hold the state everywhere.
 """
 
 from __future__ import annotations
@@ -64,8 +70,8 @@ def reverse_directions(dir_offset: np.ndarray) -> np.ndarray | None:
 def use_bidirectional(graph: StrideGraph, direction: str = "auto") -> bool:
     """Whether ``dijkstra`` searches from both ends (``direction``: one of :data:`SEARCH_DIRECTIONS`).
 
-    "auto": on lattices of :data:`MIN_NODES` to ``COMPACT_NODES`` nodes when the offsets determine
-    the opposite directions; "bidirectional" whenever those do; "forward" never.
+    "auto": on lattices of :data:`MIN_NODES` nodes and more when the offsets determine the opposite
+    directions; "bidirectional" whenever those do; "forward" never.
     """
     if direction not in SEARCH_DIRECTIONS:
         raise ValueError(f"search_direction must be one of {', '.join(SEARCH_DIRECTIONS)}, got {direction!r}")
@@ -73,7 +79,7 @@ def use_bidirectional(graph: StrideGraph, direction: str = "auto") -> bool:
         return False
     if direction == "bidirectional":
         return True
-    return MIN_NODES <= graph.n_nodes < sk.COMPACT_NODES
+    return graph.n_nodes >= MIN_NODES
 
 
 def reach_offsets(dir_offset: np.ndarray) -> np.ndarray:
@@ -181,18 +187,23 @@ class _Half:
         N = graph.n_nodes
         self.graph = graph
         compact = sk.use_compact(graph)
-        self.nd = np.empty((N, 1 if compact else 2))
-        self.nd[:, 0] = np.inf
-        self.rate = graph.rate if compact else None
-        if not compact:
-            self.nd[:, 1] = graph.rate
         self.pdt = np.uint8 if len(graph.dir_offset) < 255 else np.uint16
         self.pnone = int(np.iinfo(self.pdt).max)
-        self.parent = np.full(N, self.pnone, dtype=self.pdt)
+        self.fresh = None
+        self.rate = graph.rate if compact else None
+        if compact and N >= sk.COMPACT_NODES:  # g alone, initialised block by block as the search reaches it
+            self.nd, self.pos, self.parent, self.fresh = sk.lazy_state(N, self.pdt)
+            sk.init_blocks(sources, self.nd, self.pos, self.parent, self.pnone, self.fresh)
+        else:
+            self.nd = np.empty((N, 1 if compact else 2))
+            self.nd[:, 0] = np.inf
+            if not compact:
+                self.nd[:, 1] = graph.rate
+            self.parent = np.full(N, self.pnone, dtype=self.pdt)
+            self.pos = np.full(N, sk._POS_NEW, dtype=np.int32)
         cap = min(N, sk.HEAP_START) + 8 * graph.edge_bits.shape[1] + len(sources)
         self.hk = np.empty(cap, dtype=np.float64)
         self.hv = np.empty(cap, dtype=np.int32)
-        self.pos = np.full(N, sk._POS_NEW, dtype=np.int32)
         self.cnt = np.zeros(6, dtype=np.int64)
         self.settled = np.empty(ROUND, dtype=np.int64)
         self.n_settled = 0
@@ -226,7 +237,7 @@ class _Half:
             code = sk._run(self.nd, self.rate, gr.edge_bits, gr.dir_offset, gr.dir_length, None, 1.0, None, None,
                            self.parent, self.pnone, self.hk, self.hv, self.pos, self.cnt, -1,
                            count - self.n_settled, None, True, None, None, None, None, self.exact,
-                           self.settled[self.n_settled:], self.touched, self.closed)
+                           self.settled[self.n_settled:], self.touched, self.closed, self.fresh)
             self.n_settled += int(self.cnt[sk._EXP]) - before
             if code == sk._HEAP_FULL:
                 self.hk, self.hv = sk._grown(self.hk, self.hv, int(self.cnt[sk._HS]))
@@ -243,8 +254,23 @@ class _Half:
         return sk._extract_path(self.parent, self.pnone, self.graph.dir_offset, node)
 
     def nbytes(self) -> int:
+        """Bytes of this half's arrays (the lazily committed ones counted whole: see :meth:`committed`)."""
         return sum(a.nbytes for a in (self.nd, self.parent, self.pos, self.hk, self.hv, self.settled, self.touched,
-                                      self.seen, self.reach, self.closed) if a is not None)
+                                      self.seen, self.reach, self.closed, self.fresh) if a is not None)
+
+    def committed(self) -> float:
+        """The fraction of the per-node state's blocks this half initialised (1.0 when initialised eagerly)."""
+        return 1.0 if self.fresh is None else float(np.count_nonzero(self.fresh)) / self.fresh.shape[0]
+
+    def release(self) -> None:
+        """Drop the per-node state (the half is not used again)."""
+        self.nd = self.pos = self.parent = self.fresh = self.closed = None
+
+    def complete(self) -> None:
+        """Initialise the blocks the search never reached, so that g, pos and parent hold the state everywhere."""
+        if self.fresh is not None:
+            sk.init_blocks(np.flatnonzero(self.fresh == 0) << sk.FRESH_SHIFT, self.nd, self.pos, self.parent,
+                           self.pnone, self.fresh)
 
 
 def search_bidirectional(
@@ -354,20 +380,25 @@ def search_bidirectional(
                                 thread_copy(graph.exact)))
         goal_node = int(path[-1])
     exp_f, exp_b = int(fwd.cnt[sk._EXP]), int(bwd.cnt[sk._EXP])
+    gen = int(fwd.cnt[sk._GEN] + bwd.cnt[sk._GEN])
+    nbytes = fwd.nbytes() + bwd.nbytes()
+    committed = (fwd.committed(), bwd.committed())
+    bwd.release()  # its memory is returned before the forward half's unreached blocks are initialised
+    fwd.complete()
     return SearchResult(
-        status=status, cost=cost, path=path, expanded=exp_f + exp_b,
-        generated=int(fwd.cnt[sk._GEN] + bwd.cnt[sk._GEN]), reopened=0,
-        search_time_s=time.perf_counter() - t0, search_bytes=fwd.nbytes() + bwd.nbytes(),
+        status=status, cost=cost, path=path, expanded=exp_f + exp_b, generated=gen, reopened=0,
+        search_time_s=time.perf_counter() - t0, search_bytes=nbytes,
         g=fwd.g, pos=fwd.pos, parent_dir=fwd.parent,
         extra={"expanded_forward": exp_f, "expanded_backward": exp_b, "rounds": rounds, "meeting": meeting,
-               "parallel": bool(pool is not None)},
+               "parallel": bool(pool is not None), "committed_forward": committed[0],
+               "committed_backward": committed[1]},
         goal_node=goal_node, dir_offset=graph.dir_offset,
     )
 
 
 def warmup() -> None:
-    """Compile (or load from numba's cache) the halves' kernels in both layouts (rates copied beside g,
-    and read from the graph), so that no plan pays JIT time."""
+    """Compile (or load from numba's cache) the halves' kernels in both layouts (rates copied beside g;
+    rates read from the graph, the state committed lazily), so that no plan pays JIT time."""
     gr = sk.tiny_grid_graph((3, 3, 3))
     limit = sk.COMPACT_NODES
     try:

@@ -157,7 +157,11 @@ class FastMarchingOptions(PlannerOptions):
     Attributes:
         resolution_deg: grid spacing h on every joint, degrees (> 0).
         order: 1 or 2, the order of scikit-fmm's upwind stencil.
-        step_fraction: descent step as a fraction of h (0 < f <= 1).
+        step_fraction: descent step as a fraction of h (0 < f <= 1). 1 (from 0.5): with the relaxation
+            after it, the path of steps of h cost less than that of steps of h / 2 on all of 50
+            generated lift-3r, shelf-3r and clutter-3r problems at 3 deg (median -0.11 %, up to
+            -2.2 %) and on the four shipped scenarios at 2 deg, in 5 % less time (the relaxation's
+            moves of h / 8 straighten fewer points further in its 10 rounds).
         relax_rounds: rounds of :func:`planners.grid.path_repair.relax_path` on the descended
             path (each move checked, the cost never rises); 0: the descended path as it is.
         narrow_band: stop the front early, the value at the start and the path unchanged (see
@@ -175,7 +179,7 @@ class FastMarchingOptions(PlannerOptions):
 
     resolution_deg: float = 3.0
     order: int = 2
-    step_fraction: float = 0.5
+    step_fraction: float = 1.0
     relax_rounds: int = 10
     narrow_band: bool = True
     engine: str = "compiled"

@@ -81,7 +81,7 @@ class DijkstraOptions(GridOptions):
 
     Attributes:
         search_direction: "auto" (from both ends on two cores, on lattices of
-            :data:`planners.grid.bidirectional.MIN_NODES` to ``COMPACT_NODES`` nodes; forward otherwise),
+            :data:`planners.grid.bidirectional.MIN_NODES` nodes and more; forward otherwise),
             "forward" (the thesis's search from the start) or "bidirectional" (forward and backward at
             once, meeting in the middle: the same optimum, see :mod:`planners.grid.bidirectional`).
     """
@@ -358,6 +358,9 @@ class DijkstraPlanner(_LatticePlanner):
         stats = {**_search_stats(res), **_lattice_stats(lat), "search_direction":
                  "bidirectional" if "expanded_backward" in res.extra else "forward",
                  "build_time_s": lat.stats["build_time_s"], "search_time_s": res.search_time_s}
+        for half in ("forward", "backward"):  # the fraction of each half's per-node state it initialised
+            if f"committed_{half}" in res.extra:
+                stats[f"state_committed_{half}"] = res.extra[f"committed_{half}"]
         return _plan_from_search(problem, lat, ends, res, stats)
 
 

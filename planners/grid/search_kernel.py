@@ -58,6 +58,7 @@ resumes; compile time is paid by :func:`warmup` (numba ``cache=True`` keeps it o
 
 from __future__ import annotations
 
+import mmap
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -80,6 +81,7 @@ ARITY = 4  # children per heap node: half the depth of a binary heap (measured f
 HEAP_START = 1 << 14  # initial heap capacity (entries); doubled when full
 COMPACT_NODES = 1 << 22  # from this many nodes on, the rates are read from the graph instead of copied
 TOUCH_SHIFT = 6  # nodes per block of the ``touched`` map of _run: 64
+FRESH_SHIFT = 10  # nodes per block of the ``fresh`` map of _run: 1024 (g 8 kB, pos 4 kB, parent 1 kB)
 
 
 def use_compact(graph: StrideGraph) -> bool:
@@ -267,6 +269,42 @@ def _sift_down(hk, hv, pos, rank, i, size, k, v):
 
 
 @njit(cache=True)
+def _init_block(b, nd, pos, parent, pnone):
+    """Initialise block b of the lazily committed state (see ``_run``'s ``fresh``): g inf, new, no parent."""
+    lo = b << FRESH_SHIFT
+    hi = min(lo + (1 << FRESH_SHIFT), pos.shape[0])
+    for v in range(lo, hi):
+        nd[v, 0] = np.inf
+        pos[v] = _POS_NEW
+        parent[v] = pnone
+
+
+def init_blocks(nodes: np.ndarray, nd: np.ndarray, pos: np.ndarray, parent: np.ndarray, pnone: int,
+                fresh: np.ndarray) -> None:
+    """Initialise the blocks of ``nodes`` not yet initialised (see ``_run``'s ``fresh``), e.g. the sources'."""
+    for b in np.unique(np.asarray(nodes, dtype=np.int64) >> FRESH_SHIFT):
+        if fresh[b] == 0:
+            _init_block(int(b), nd, pos, parent, pnone)
+            fresh[b] = 1
+
+
+def lazy_state(n_nodes: int, pdt: type) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The compact per-node state of a search, (nd (N, 1) float64, pos (N,) int32, parent (N,) pdt,
+    fresh (ceil(N / 2**FRESH_SHIFT),) uint8 zeros), in anonymous memory that the system commits page by
+    page when first written: nothing is initialised, ``_run`` initialises a block when it first reaches
+    it (``fresh``). numpy's own large arrays are advised huge pages (2 MB), which a search reaching half
+    of the blocks commits almost entirely (75 % of the 2 MB pages against 47 % of the 4 kB blocks on the
+    1 deg thesis-lift lattice, each half of the bidirectional search); this memory is not."""
+    def raw(count: int, dtype: type) -> np.ndarray:
+        dt = np.dtype(dtype)
+        return np.frombuffer(mmap.mmap(-1, max(count * dt.itemsize, 1)), dtype=dt, count=count)
+
+    nd = raw(n_nodes, np.float64).reshape(n_nodes, 1)
+    fresh = np.zeros((n_nodes >> FRESH_SHIFT) + 1, dtype=np.uint8)
+    return nd, raw(n_nodes, np.int32), raw(n_nodes, pdt), fresh
+
+
+@njit(cache=True)
 def _push_start(start, start_cost, h, weight, nd, parent, pnone, hk, hv, pos, cnt):
     nd[start, 0] = start_cost
     k = start_cost
@@ -306,7 +344,7 @@ def _push_sources(starts, costs, h, weight, nd, parent, pnone, hk, hv, pos, cnt,
 @njit(cache=True, nogil=True)
 def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
          parent, pnone, hk, hv, pos, cnt, goal, max_exp, trace, reopen, goal_mask=None, goal_nodes=None,
-         goal_costs=None, best=None, exact=None, settled=None, touched=None, closed=None):
+         goal_costs=None, best=None, exact=None, settled=None, touched=None, closed=None, fresh=None):
     """Expand up to max_exp nodes. Returns 0 goal selected, 1 OPEN empty, 2 chunk done, 3 heap full.
 
     The heap (hk, hv) may be shorter than N: before each expansion the kernel returns 3 unless
@@ -341,6 +379,11 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
     nondecreasing order, so a node closed before v has g[u] <= g[v] <= g[v] + cost, in floats too
     (x + c >= x for c >= 0), and Dijkstra never re-opens. The bitmap is 1/64 of g's bytes and stays
     in cache where g does not (the 1 deg lattice's g is 131 MB, its bitmap 2 MB).
+    ``fresh``: None, or a uint8 map of blocks of ``2**FRESH_SHIFT`` nodes whose (g, pos, parent) are
+    initialised (1) or not yet (0: the memory was never written, see :func:`lazy_state`): a
+    neighbour in a block not yet initialised has its block initialised (g inf, new, no parent) before
+    it is read, so a search writes, and the system commits, only the pages of the blocks it reaches.
+    Compact layout only (``rate`` given: ``nd`` holds g alone).
     """
     nbytes = bits.shape[1]
     hcol = nd.shape[1] - 1  # h is the last column when there is one
@@ -419,6 +462,10 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
                             ok = False
                     if ok:
                         generated += 1
+                        if fresh is not None:
+                            if fresh[u >> FRESH_SHIFT] == 0:
+                                _init_block(u >> FRESH_SHIFT, nd, pos, parent, pnone)
+                                fresh[u >> FRESH_SHIFT] = 1
                         if closed is not None and h is None:
                             if closed[u >> 3] & np.uint8(1 << (u & 7)):
                                 ok = False  # closed: g[u] <= g[v] (see the docstring), the relaxation fails
