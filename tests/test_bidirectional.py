@@ -125,6 +125,8 @@ def test_reverse_directions_and_the_auto_rule(monkeypatch):
     assert use_bidirectional(g, "bidirectional") and not use_bidirectional(g, "forward")
     monkeypatch.setattr(bd, "MIN_NODES", 100)
     assert use_bidirectional(g, "auto")
+    monkeypatch.setattr(bd.sk, "COMPACT_NODES", 100)  # large lattices too: their halves' state is committed lazily
+    assert use_bidirectional(g, "auto")
     with pytest.raises(ValueError, match="search_direction"):
         use_bidirectional(g, "sideways")
 

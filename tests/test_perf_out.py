@@ -67,3 +67,37 @@ def test_perf_quick_over_the_committed_csv_is_refused_before_measuring(monkeypat
     assert main(["perf", "dynamics", "--quick", "--out", "results/perf.csv"]) == 2
     assert "would replace the committed" in capsys.readouterr().err
     assert _digest(REPO / COMMITTED_PERF) == committed
+
+
+def test_interleaved_best_keeps_the_result_of_the_fastest_run(monkeypatch):
+    """Figures read from a result (a plan's search time, its relaxations per second) must belong to the
+    run whose time is reported: each function's result is that of its fastest run, not of its last."""
+    import benchmarks.perf.grid as pg
+
+    clock = iter([0.3, 5.0, 0.1, 4.0, 0.2, 6.0])  # f runs 1-3: 0.3, 0.1, 0.2 s; g: 5, 4, 6 s
+    monkeypatch.setattr(pg, "_timed", lambda fn: (fn(), next(clock)))
+    calls = {"f": 0, "g": 0}
+
+    def counted(name):
+        def fn():
+            calls[name] += 1
+            return calls[name]
+        return fn
+
+    (f_out, f_t), (g_out, g_t) = pg._interleaved_best([counted("f"), counted("g")], 3)
+    assert (f_out, f_t) == (2, 0.1) and (g_out, g_t) == (2, 4.0)
+    assert calls == {"f": 3, "g": 3}
+
+
+def test_best_plan_in_child_reports_the_fastest_solve_and_the_largest_memory(monkeypatch):
+    import benchmarks.perf.grid as pg
+
+    runs = iter([{"status": "exact", "total_time_s": 9.1, "peak_rss_mb": 610.0, "build_time_s": 1.0},
+                 {"status": "exact", "total_time_s": 6.5, "peak_rss_mb": 630.0, "build_time_s": 0.9},
+                 {"status": "exact", "total_time_s": 7.0, "peak_rss_mb": 620.0, "build_time_s": 0.8}])
+    monkeypatch.setattr(pg, "plan_in_child", lambda res_deg: next(runs))
+    best = pg.best_plan_in_child(1.0, repeats=3)
+    assert best["total_time_s"] == 6.5 and best["build_time_s"] == 0.9 and best["peak_rss_mb"] == 630.0
+    assert best["solve_times_s"] == "[9.1, 6.5, 7.0]"
+    monkeypatch.setattr(pg, "plan_in_child", lambda res_deg: {"status": "not finished in 1020 s"})
+    assert pg.best_plan_in_child(1.0, repeats=2) == {"status": "not finished in 1020 s"}

@@ -17,10 +17,10 @@ expansions, edge relaxations per second (ours: edges relaxed by the search / sea
 scipy: every stored edge / solve time, since its Dijkstra settles every reachable node),
 and ``astar`` / ``modified_dijkstra`` expansions and gaps against ``dijkstra``. Case
 ``thesis-lift@1deg plan`` (not with ``--quick``) runs ``liftbench plan thesis-lift --planner
-dijkstra --set resolution_deg=1`` in a child process, as a user would, and reports the plan's
-solve time (lattice build + search) and the child's peak resident memory (``VmHWM``: the
-whole process, imports and libraries included; not ``ru_maxrss``, which on Linux starts from
-the parent's resident size at fork). Rows of case
+dijkstra --set resolution_deg=1`` in a child process, as a user would, ``PLAN_1DEG_REPEATS`` times,
+and reports the fastest plan's solve time (lattice build + search) and the largest peak resident
+memory of the children (``VmHWM``: the whole process, imports and libraries included; not
+``ru_maxrss``, which on Linux starts from the parent's resident size at fork). Rows of case
 ``fit`` give the exponent k of total time ~ c * nodes^k per implementation (log-log least
 squares over the resolutions it finished).
 
@@ -59,12 +59,15 @@ GRID_REPEATS = 3
 
 
 def _interleaved_best(fns: list, repeats: int) -> list[tuple[Any, float]]:
-    """Run each function ``repeats`` times, interleaved (f1 f2 f3 f1 f2 f3 ...); (last result, best seconds) each."""
+    """Run each function ``repeats`` times, interleaved (f1 f2 f3 f1 f2 f3 ...); (result, seconds) of each
+    one's fastest run, so that figures read from the result (a plan's search time, its relaxations per
+    second) belong to the run whose time is reported."""
     best = [(None, math.inf) for _ in fns]
     for _ in range(repeats):
         for i, fn in enumerate(fns):
             out, t = _timed(fn)
-            best[i] = (out, min(best[i][1], t))
+            if t < best[i][1]:
+                best[i] = (out, t)
     return best
 
 
@@ -234,6 +237,7 @@ def _networkx(res_deg: float, scenario: str, limit_s: float, in_process: bool = 
 
 PLAN_1DEG_CASE = f"{GRID_SCENARIO}@1deg plan"
 PLAN_1DEG_LIMIT_S = 900.0
+PLAN_1DEG_REPEATS = 2  # child processes; the fastest solve is reported, the largest memory
 
 _PLAN_CHILD = """
 import contextlib, io, json, resource, sys, time
@@ -274,6 +278,20 @@ def plan_in_child(res_deg: float = 1.0, scenario: str = GRID_SCENARIO, limit_s: 
             "peak_rss_mb": r["peak_rss_mb"], "lattice_nodes": r["lattice_nodes"], "expanded": r["expanded"],
             "relaxations": r["generated"], "relaxations_per_s": _per_s(r["generated"], r["search_time_s"]),
             "search_bytes": r["search_bytes"], "lattice_bytes": r["lattice_bytes"]}
+
+
+def best_plan_in_child(res_deg: float = 1.0, repeats: int = PLAN_1DEG_REPEATS) -> dict:
+    """:func:`plan_in_child` ``repeats`` times: the row of the fastest solve (the best-of convention of every
+    timed figure here), with the largest peak resident memory of all of them (memory is not a best-of
+    figure) and the solve times of every run in ``solve_times_s``."""
+    runs = [plan_in_child(res_deg) for _ in range(max(int(repeats), 1))]
+    done = [r for r in runs if r.get("total_time_s") is not None]
+    if not done:
+        return runs[-1]
+    best = dict(min(done, key=lambda r: r["total_time_s"]))
+    best["peak_rss_mb"] = max(r["peak_rss_mb"] for r in done)
+    best["solve_times_s"] = json.dumps([round(r["total_time_s"], 4) for r in done])
+    return best
 
 
 def perf_grid(quick: bool = False) -> list[dict]:
@@ -350,7 +368,7 @@ def perf_grid(quick: bool = False) -> list[dict]:
     rows += extended_stencil(problem, EXTENDED_RESOLUTION_DEG if not quick else GRID_QUICK_RESOLUTIONS_DEG[0],
                              rows, 1 if quick else GRID_REPEATS)
     if not quick:
-        rows.append(plan_in_child(1.0))
+        rows.append(best_plan_in_child(1.0))
     # the figures against the continuous optimum are their own section (``liftbench perf optimality``)
     return rows + scaling_fits(rows) + lattice_check_rows(quick)
 

@@ -71,11 +71,12 @@ def perf_targets(rows: list[dict]) -> list[dict]:
     ok1 = p1.get("status") == "exact"
     need1 = p1.get("status") or "needs the 1 deg plan (not run with --quick)"
     detail1 = (f"build {_fmt(p1.get('build_time_s'))} s + search {_fmt(p1.get('solve_time_s'))} s, "
-               f"{_fmt(p1.get('lattice_nodes'))} nodes, process {_fmt(p1.get('wall_time_s'))} s")
+               f"{_fmt(p1.get('lattice_nodes'))} nodes, process {_fmt(p1.get('wall_time_s'))} s; "
+               f"fastest of the solves {p1.get('solve_times_s', '')}")
     add("grid", "liftbench plan thesis-lift dijkstra @1deg: solve time (s)", p1.get("total_time_s") if ok1 else None,
         "<=", 8.0, detail1, need1)
     add("grid", "liftbench plan thesis-lift dijkstra @1deg: peak RSS of the process (MB)",
-        p1.get("peak_rss_mb") if ok1 else None, "<=", 700.0, "VmHWM of the child process", need1)
+        p1.get("peak_rss_mb") if ok1 else None, "<=", 700.0, "VmHWM of the child processes, the largest", need1)
     ext = _find(rows, section="grid", case=f"{GRID_SCENARIO}@{EXTENDED_RESOLUTION_DEG:g}deg",
                 implementation="liftbench-dijkstra-extended") or {}
     add("grid", "dijkstra extended stencil / full stencil time, same resolution", ext.get("time_ratio_vs_full"),
