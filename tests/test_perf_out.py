@@ -101,3 +101,28 @@ def test_best_plan_in_child_reports_the_fastest_solve_and_the_largest_memory(mon
     assert best["solve_times_s"] == "[9.1, 6.5, 7.0]"
     monkeypatch.setattr(pg, "plan_in_child", lambda res_deg: {"status": "not finished in 1020 s"})
     assert pg.best_plan_in_child(1.0, repeats=2) == {"status": "not finished in 1020 s"}
+
+
+def test_interleaved_best_runs_short_calls_until_their_minimum_time(monkeypatch):
+    """Calls of milliseconds get more rounds (until each function has run min_time_s), calls of seconds
+    the minimum number; at most max_rounds."""
+    import benchmarks.perf.grid as pg
+
+    monkeypatch.setattr(pg, "_timed", lambda fn: (fn(), fn.t))
+    fast, slow = (lambda: None), (lambda: None)
+    fast.t, slow.t = 0.01, 1.0
+    counts = {"fast": 0, "slow": 0}
+
+    def counter(fn, name):
+        def wrapped():
+            counts[name] += 1
+        wrapped.t = fn.t
+        return wrapped
+
+    pg._interleaved_best([counter(fast, "fast")], 3, min_time_s=0.25)
+    assert counts["fast"] == 25  # 25 x 0.01 s
+    pg._interleaved_best([counter(slow, "slow")], 3, min_time_s=0.25)
+    assert counts["slow"] == 3
+    counts["fast"] = 0
+    pg._interleaved_best([counter(fast, "fast")], 3, min_time_s=10.0, max_rounds=40)
+    assert counts["fast"] == 40

@@ -58,16 +58,23 @@ LATTICE_CHECK_REPEATS = 2
 GRID_REPEATS = 3
 
 
-def _interleaved_best(fns: list, repeats: int) -> list[tuple[Any, float]]:
-    """Run each function ``repeats`` times, interleaved (f1 f2 f3 f1 f2 f3 ...); (result, seconds) of each
-    one's fastest run, so that figures read from the result (a plan's search time, its relaxations per
-    second) belong to the run whose time is reported."""
+def _interleaved_best(fns: list, repeats: int, min_time_s: float = 0.0,
+                      max_rounds: int = 200) -> list[tuple[Any, float]]:
+    """Run the functions in rounds, interleaved (f1 f2 f3 f1 f2 f3 ...): ``repeats`` rounds, and more (up to
+    ``max_rounds``) until each has run ``min_time_s`` in all, so that calls of milliseconds get as many
+    samples of the machine's phases as calls of seconds get time. Returns (result, seconds) of each one's
+    fastest run, so that figures read from the result (a plan's search time, its relaxations per second)
+    belong to the run whose time is reported."""
     best = [(None, math.inf) for _ in fns]
-    for _ in range(repeats):
+    total = [0.0] * len(fns)
+    rounds = 0
+    while rounds < repeats or (min(total) < min_time_s and rounds < max_rounds):
         for i, fn in enumerate(fns):
             out, t = _timed(fn)
+            total[i] += t
             if t < best[i][1]:
                 best[i] = (out, t)
+        rounds += 1
     return best
 
 

@@ -19,7 +19,8 @@ from planners.base import Budget, get_planner
 from planners.problem import Problem
 from planners.problem.obstacles import Circle
 
-OPTIMALITY_REPEATS = 3  # interleaved runs per planner and scenario; the best time is reported
+OPTIMALITY_REPEATS = 3  # interleaved runs per planner and scenario at least; the best time is reported
+OPTIMALITY_MIN_TIME_S = 0.25  # ... and more runs until each planner has run this long (two-link: ms per plan)
 
 
 def random_cluttered_problem(seed: int, scenario: str = "thesis-lift", discs: tuple[int, int] = (3, 7)) -> Problem:
@@ -93,7 +94,8 @@ def perf_optimality(quick: bool = False, resolution_deg: float = 2.0) -> list[di
 
     Per scenario: the estimate (:func:`benchmarks.optimum.estimate_optimum`) with its relative
     error bar, and ``dijkstra`` full, ``dijkstra`` extended and ``fast_marching`` at
-    ``resolution_deg``: time (the three run interleaved, best of ``OPTIMALITY_REPEATS``, after every
+    ``resolution_deg``: time (the three run interleaved, best of ``OPTIMALITY_REPEATS`` rounds or more,
+    until each has run ``OPTIMALITY_MIN_TIME_S``, after every
     kernel the planners use is compiled), exact static cost of the path, gap to the estimate, and
     time relative to ``dijkstra`` full measured in the same run.
     """
@@ -121,7 +123,7 @@ def perf_optimality(quick: bool = False, resolution_deg: float = 2.0) -> list[di
                    ("fast_marching", "fast_marching", {}))
         timed = _interleaved_best([lambda planner=planner, opts=opts, p=p: get_planner(
             planner, resolution_deg=resolution_deg, **opts).plan(p, Budget(600)) for _, planner, opts in entries],
-            OPTIMALITY_REPEATS)
+            OPTIMALITY_REPEATS, OPTIMALITY_MIN_TIME_S)
         for (impl, _, _), (plan, t) in zip(entries, timed, strict=True):
             cost = float(p.path_static_cost_exact(plan.waypoints)) if plan.solved else math.nan
             ref_t = t if impl == "dijkstra-full" else ref_t
