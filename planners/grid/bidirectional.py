@@ -33,8 +33,10 @@ parent's direction, 13 bytes per node) each half's arrays are committed by the s
 that half reaches (:func:`planners.grid.search_kernel.lazy_state`: blocks of 1024 nodes initialised
 when first reached), so two halves that meet in the middle take about what one forward search takes.
 On the 1 deg thesis-lift lattice (16.4 M nodes) each half initialises 47 % of the blocks: the plan's
-peak resident memory is 680 MB against 884 MB with both halves' arrays initialised whole (679 MB for
-the forward search), and the solve takes 5.2-5.5 s against 9.9 s forward. At the end the backward
+peak resident memory is 618-630 MB against 884 MB with both halves' arrays initialised whole (679 MB
+for the forward search; the figures after ``pandas`` became a lazy import, 61 MB less, except the
+last two), and the solve takes 4.3-9.2 s (median 7.3 s over 18 plans on this VM) against 8.6-11.4 s
+forward. At the end the backward
 half's arrays are dropped and the forward half's unreached blocks initialised, so the returned g,
 pos and parent hold the state everywhere.
 """
@@ -191,7 +193,7 @@ class _Half:
         self.pnone = int(np.iinfo(self.pdt).max)
         self.fresh = None
         self.rate = graph.rate if compact else None
-        if compact and N >= sk.COMPACT_NODES:  # g alone, initialised block by block as the search reaches it
+        if N >= sk.COMPACT_NODES:  # (compact) g alone, initialised block by block as the search reaches it
             self.nd, self.pos, self.parent, self.fresh = sk.lazy_state(N, self.pdt)
             sk.init_blocks(sources, self.nd, self.pos, self.parent, self.pnone, self.fresh)
         else:

@@ -460,7 +460,7 @@ def _start_box(problem: Problem, shape: tuple[int, ...], q_lo: np.ndarray, h: fl
     return flat
 
 
-def descend(problem: Problem, field_: ValueField, step_fraction: float = 0.5,
+def descend(problem: Problem, field_: ValueField, step_fraction: float = FastMarchingOptions.step_fraction,
             deadline: float | None = None, reached: np.ndarray | None = None,
             ends: tuple[np.ndarray, np.ndarray] | None = None, u0: float | None = None
             ) -> tuple[np.ndarray | None, str]:

@@ -49,7 +49,8 @@ With exact edge costs (the extended stencil) Dijkstra skips a closed neighbour b
 closed nodes without reading its g (see ``_run``'s ``closed`` and :func:`use_closed_bitmap`).
 
 ``dijkstra`` runs this kernel from both ends at once by default (:mod:`planners.grid.bidirectional`:
-two searches of this kernel, ``settled`` and ``touched`` recording what each half did).
+two searches of this kernel, ``settled`` and ``touched`` recording what each half did, and on lattices of
+``COMPACT_NODES`` and more ``fresh``: each half's state committed only in the blocks it reaches).
 
 The compiled function runs a bounded number of expansions and returns, so the Python
 wrapper checks the deadline every ``chunk`` expansions, grows the heap when it is full, and
