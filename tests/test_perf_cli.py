@@ -281,3 +281,30 @@ def test_perf_collocation_quick():
     if "warm" in runs:
         assert next(r for r in rows if r["run"] == "warm")["warm_iteration_ratio"] > 0
     assert "eval %" in format_collocation(rows)
+
+
+def test_a_failing_section_is_a_row_and_the_others_are_kept(monkeypatch, tmp_path, capsys):
+    """`perf all`: a section that raises becomes a row of section "failures" naming it and the error; the rows
+    of the sections before and after it are written; the exit code says so; progress goes to stderr."""
+
+    def fine(quick):
+        return [{"section": "a", "case": "x", "value": 2.0}]
+
+    def broken(quick):
+        raise RuntimeError("kernel exploded")
+
+    def later(quick):
+        return [{"section": "c", "case": "z", "value": 3.0}]
+
+    monkeypatch.setattr(command, "SECTIONS", {"a": "m:a", "b": "m:b", "c": "m:c"})
+    monkeypatch.setattr(command, "section_function", {"a": fine, "b": broken, "c": later}.__getitem__)
+    out = tmp_path / "p.csv"
+    rc = command.cmd_perf(argparse.Namespace(what="all", json=False, quick=True, out=str(out)))
+    assert rc == 1
+    captured = capsys.readouterr()
+    assert "[perf] b FAILED" in captured.err and "[perf] c done" in captured.err
+    assert "b failed" in captured.err
+    with open(out) as f:
+        rows = list(csv.DictReader(f))
+    assert [r["section"] for r in rows[:3]] == ["a", command.FAILED_SECTION, "c"]
+    assert rows[1]["case"] == "b" and "RuntimeError: kernel exploded" in rows[1]["status"]

@@ -25,6 +25,7 @@ import json
 import math
 import os
 import sys
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -63,6 +64,9 @@ FORMATTERS: dict[str, str] = {
     "families": "benchmarks.perf.families:format_families",
     "targets": "benchmarks.perf.targets:format_targets",
 }
+
+
+FAILED_SECTION = "failures"  # rows of sections that raised: (case = the section, status = the error)
 
 
 def section_function(name: str) -> Callable[[bool], list[dict]]:
@@ -105,7 +109,9 @@ def cmd_perf(args: argparse.Namespace) -> int:
     names = list(SECTIONS) if what == "all" else [what]
     rows: list[dict] = []
     skipped: dict[str, str] = {}
-    for name in names:
+    failed: list[str] = []
+    t_all = time.perf_counter()
+    for i, name in enumerate(names, 1):
         try:
             fn = section_function(name)
         except LiftbenchError as exc:
@@ -113,11 +119,22 @@ def cmd_perf(args: argparse.Namespace) -> int:
                 raise
             skipped[name] = str(exc)
             continue
-        rows.extend(fn(quick))
+        # progress on stderr (a full run takes ~12 min; stdout keeps the tables and --json its document)
+        print(f"[perf] {name} ({i}/{len(names)}) ...", file=sys.stderr, flush=True)
+        t0 = time.perf_counter()
+        try:
+            got = fn(quick)
+        except Exception as exc:  # a failed section is a row; the rows of the others are kept
+            failed.append(name)
+            got = [{"section": FAILED_SECTION, "case": name, "status": f"failed: {type(exc).__name__}: {exc}",
+                    "total_time_s": time.perf_counter() - t0}]
+        rows.extend(got)
+        print(f"[perf] {name} {'FAILED' if name in failed else 'done'} in {time.perf_counter() - t0:.1f} s "
+              f"({time.perf_counter() - t_all:.0f} s so far)", file=sys.stderr, flush=True)
     rows.extend(perf_targets(rows))
     write_rows(rows, out)
     md = targets_path(out)
-    md.write_text(targets_markdown(rows, _machine_line()))
+    md.write_text(targets_markdown(rows, _machine_line(rows)))
     plot = None
     if any(r.get("section") == "grid" and r.get("total_time_s") is not None for r in rows):
         plot = plot_scaling(rows, scaling_plot_path(out))
@@ -130,6 +147,10 @@ def cmd_perf(args: argparse.Namespace) -> int:
         for name, why in skipped.items():
             print(f"(skipped {name}: {why})")
         print(f"wrote {out} (targets {md}" + (f", scaling plot {plot})" if plot else ")"))
+    if failed:
+        print(f"liftbench perf: section(s) {', '.join(failed)} failed (rows in section {FAILED_SECTION!r}); "
+              "the other sections' rows were written", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -138,8 +159,10 @@ def targets_path(csv_path: Path) -> Path:
     return csv_path.with_name(f"{csv_path.stem}_targets.md")
 
 
-def _machine_line() -> str:
-    """This machine in a few words (CPU model, cores) and the load average when the run ended."""
+def _machine_line(rows: list[dict] | None = None) -> str:
+    """This machine in a few words (CPU model, cores), the load average when the run ended and, when the
+    families section ran, its machine reference (the same work in every run: the absolute figures of two
+    runs compare only as far as their references do)."""
     cpu = ""
     try:
         for line in open("/proc/cpuinfo"):
@@ -149,7 +172,10 @@ def _machine_line() -> str:
     except OSError:
         pass
     load = f", load average {os.getloadavg()[0]:.1f} at the end" if hasattr(os, "getloadavg") else ""
-    return f"{cpu or 'this machine'}, {os.cpu_count()} cores{load}"
+    refs = [r["reference_s"] for r in rows or () if isinstance(r.get("reference_s"), float)]
+    ref = (f"; machine reference (validity of 200 000 shelf configurations, one core) {min(refs):.3g} s"
+           if refs else "")
+    return f"{cpu or 'this machine'}, {os.cpu_count()} cores{load}{ref}"
 
 
 def scaling_plot_path(csv_path: Path) -> Path:
