@@ -65,7 +65,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from llvmlite import ir
 from numba import njit
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 from planners.grid.exact_edges import cost_arrays, costs_from
 
@@ -83,6 +86,28 @@ HEAP_START = 1 << 14  # initial heap capacity (entries); doubled when full
 COMPACT_NODES = 1 << 22  # from this many nodes on, the rates are read from the graph instead of copied
 TOUCH_SHIFT = 6  # nodes per block of the ``touched`` map of _run: 64
 FRESH_SHIFT = 10  # nodes per block of the ``fresh`` map of _run: 1024 (g 8 kB, pos 4 kB, parent 1 kB)
+
+
+@intrinsic
+def prefetch(typingctx, arr, idx):  # pragma: no cover - compiled
+    """Ask the cache for ``arr[idx]`` (row ``idx`` of a 2-D array) before it is read (LLVM's ``llvm.prefetch``,
+    read, high locality): a hint, no effect on any value."""
+    sig = types.void(arr, types.intp)
+
+    def codegen(context, builder, signature, args):
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        zero = context.get_constant(types.intp, 0)
+        index = [args[1]] + [zero] * (aryty.ndim - 1)
+        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, index, wraparound=False)
+        i8p = ir.IntType(8).as_pointer()
+        i32 = ir.IntType(32)
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+                                            "llvm.prefetch.p0i8")
+        builder.call(fn, [builder.bitcast(ptr, i8p), ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
 
 
 def use_compact(graph: StrideGraph) -> bool:
@@ -448,6 +473,19 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
             rv = nd[v, 1]
         else:
             rv = rate[v]
+        if fresh is None and closed is None and trace is None:
+            # every neighbour's g asked for before the first is read, so that their cache misses overlap
+            # (full stencil, 2 deg thesis-lift: search 0.89x in the geometric mean of 9 process pairs, A*
+            # heavy-lift 0.83x; not with the closed bitmap, whose skipped neighbours are never read: the
+            # extended stencil at 3 deg was 1.1x slower with it; not in the lazily committed 1 deg state)
+            for byte in range(nbytes):
+                b8 = bits[v, byte]
+                d = byte * 8
+                while b8 != 0:
+                    if b8 & 1:
+                        prefetch(nd, v + dir_off[d])
+                    b8 >>= 1
+                    d += 1
         ecost = dir_len  # (unused without an exact model; typed like the cost buffer)
         if exact is not None:
             ecost = costs_from(v, xs0, xs1, xs2, xs3, xs4, xs5, xs6, xs7, xs8, xs9, xs10, xs11, xs12, xs13)
