@@ -473,11 +473,12 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
             rv = nd[v, 1]
         else:
             rv = rate[v]
-        if fresh is None and closed is None and trace is None:
+        if closed is None and trace is None:
             # every neighbour's g asked for before the first is read, so that their cache misses overlap
-            # (full stencil, 2 deg thesis-lift: search 0.89x in the geometric mean of 9 process pairs, A*
-            # heavy-lift 0.83x; not with the closed bitmap, whose skipped neighbours are never read: the
-            # extended stencil at 3 deg was 1.1x slower with it; not in the lazily committed 1 deg state)
+            # (full stencil: search 0.89x at 2 deg on thesis-lift in the geometric mean of 9 process pairs,
+            # A* on heavy-lift 0.83x, the whole 1 deg plan 0.82x in 3 pairs; not with the closed bitmap,
+            # whose skipped neighbours are never read: the extended stencil at 3 deg was 1.1x slower with
+            # it). A block of the lazily committed state not yet written is no fault: a prefetch is a hint.
             for byte in range(nbytes):
                 b8 = bits[v, byte]
                 d = byte * 8
