@@ -294,3 +294,17 @@ def test_kinematics_hanging_and_tip():
 def test_arm_rejects_bad_parameters(bad):
     with pytest.raises(ValueError):
         PlanarArm(**bad)
+
+
+def test_the_cosine_fma_rounds_once():
+    """dynamics._kernels.fma is a fused multiply-add: (1 + 2^-30)(1 - 2^-30) - 1 = -2^-60 exactly, where the
+    product rounded first gives 0 (closed form)."""
+    import numba
+
+    from dynamics._kernels import fma
+
+    f = numba.njit(lambda a, b, c: fma(a, b, c))
+    a, b = 1.0 + 2.0**-30, 1.0 - 2.0**-30
+    assert a * b - 1.0 == 0.0
+    assert f(a, b, -1.0) == -(2.0**-60)
+    assert f(3.0, 0.5, 0.25) == 1.75
