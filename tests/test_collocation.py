@@ -168,6 +168,60 @@ def test_over_a_limit_by_half_a_percent_is_not_exact(monkeypatch):
     _check_dynamic(problem, fixed)
 
 
+@pytest.mark.parametrize("deriv", [0, 1, 2])
+@pytest.mark.parametrize("pieces", [1, 2, 3])
+def test_bernstein_rows_are_scipys_and_bound_the_interpolant(deriv, pieces):
+    """The NLP's limits between the knots are the inner Bernstein coefficients of q, qd, qdd of the quintic
+    Hermite on every interval, split in ``pieces`` (``bernstein_inner``). Oracle: scipy's
+    ``BPoly.from_derivatives``: the interval's quintic from the knots' values, and each piece's as a
+    polynomial of its own from all six derivatives of scipy's quintic at the piece's ends; on random knots and
+    interval lengths. And the convex hull property on dense samples of scipy's polynomial."""
+    from scipy.interpolate import BPoly
+
+    from planners.optimisation.hermite import bernstein_inner
+
+    rng = np.random.default_rng(7 + deriv + 10 * pieces)
+    n, N, d = 3, 6, 5 - deriv
+    Q, QD, QDD = rng.normal(size=(n, N + 1)), 3 * rng.normal(size=(n, N + 1)), 20 * rng.normal(size=(n, N + 1))
+    for h in (0.05, 0.4, 1.7):
+        ours = np.stack(bernstein_inner(Q, QD, QDD, h, deriv, pieces))  # (inner, n, N)
+        assert ours.shape == (pieces * d - 1, n, N)
+        for j in range(n):
+            for i in range(N):
+                whole = BPoly.from_derivatives([0.0, h], [[Q[j, i], QD[j, i], QDD[j, i]],
+                                                          [Q[j, i + 1], QD[j, i + 1], QDD[j, i + 1]]])
+                ref = []
+                for k in range(pieces):
+                    a, b = k * h / pieces, (k + 1) * h / pieces
+                    bp = BPoly.from_derivatives([a, b], [[whole(a, nu) for nu in range(3)],
+                                                         [whole(b, nu) for nu in range(3)]])
+                    for _ in range(deriv):
+                        bp = bp.derivative()
+                    c = bp.c[:, 0]
+                    ref += list(c[1:] if k < pieces - 1 else c[1:-1])
+                    if k == 0:  # the ends are the knot values, which the NLP bounds as variables
+                        assert c[0] == pytest.approx((Q, QD, QDD)[deriv][j, i], rel=1e-9, abs=1e-9)
+                    v = bp(np.linspace(a, b, 1001))
+                    assert c.min() - 1e-9 * np.ptp(c) <= v.min() and v.max() <= c.max() + 1e-9 * np.ptp(c)
+                ref = np.array(ref)
+                np.testing.assert_allclose(ours[:, j, i], ref, rtol=1e-8, atol=1e-8 * np.max(np.abs(ref)))
+
+
+def test_limits_between_the_knots_hold_without_a_margin():
+    """With the Bernstein rows the speed and acceleration limits hold everywhere between the knots with no
+    reserve (``speed_margin`` 0, the default): on thesis-lift the acceleration limit binds and the dense
+    excess (Pinocchio's oracle, 64 samples per interval) stays within Ipopt's bound relaxation, 1e-6, in
+    one solve; a margin only gives cost away."""
+    problem = load_scenario("thesis-lift")
+    plan = _plan(problem, N=N_TEST)
+    assert plan.status is PlanStatus.EXACT and plan.stats["refinements"] == 0
+    worst = TrajectoryOracle(problem, plan.trajectory, 10).worst_excess(64)
+    assert worst["acceleration"] <= 1e-6 and worst["speed"] <= 1e-6
+    assert worst["acceleration"] > -1e-3  # it binds
+    reserved = _plan(problem, N=N_TEST, speed_margin=3e-3)
+    assert reserved.status is PlanStatus.EXACT and reserved.cost > plan.cost
+
+
 def test_too_short_a_duration_is_a_proven_failure():
     """two-link at T = 1.5 s (the scenario's own is 2 s): joint 1 moves 150 deg = 2.618 rad with |qd| <= 2,
     |qdd| <= 8, which takes at least 2.618 / 2 + 2 / 8 = 1.559 s (accelerate, cruise, brake): no solve, a

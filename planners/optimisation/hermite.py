@@ -2,11 +2,15 @@
 
 Linear in the knot values, so the same formula serves as NLP constraints (CasADi) and as the output
 and its dense check (numpy): :func:`quintic_at` at a fraction of every interval, :func:`dense_quintic`
-sampled uniformly, :func:`extremum_samples` where a joint's speed or acceleration peaks.
+sampled uniformly, :func:`extremum_samples` where a joint's speed or acceleration peaks, and
+:func:`bernstein_inner` the inner Bernstein coefficients of q, qd or qdd on every interval, whose
+bounds bound the whole polynomial (the collocation NLP's limits between the knots).
 """
 
 from __future__ import annotations
 
+from functools import cache
+from math import comb
 from typing import Any
 
 import numpy as np
@@ -34,6 +38,53 @@ def quintic_at(Q: Any, QD: Any, QDD: Any, s: float, h: Any, deriv: int = 0) -> A
     v = (H[0] * Q[:, :-1] + H[1] * h * QD[:, :-1] + H[2] * h**2 * QDD[:, :-1]
          + H[3] * Q[:, 1:] + H[4] * h * QD[:, 1:] + H[5] * h**2 * QDD[:, 1:])
     return v / h**deriv
+
+
+@cache
+def _bernstein_rows(deriv: int, pieces: int = 1) -> np.ndarray:
+    """(6, m): column i holds the weights of the six knot values (q0, h qd0, h^2 qdd0, q1, h qd1, h^2 qdd1,
+    the order of :func:`quintic_at`) in the i-th Bernstein coefficient of the deriv-th s-derivative of the
+    interpolant (degree d = 5 - deriv) on the pieces [k / pieces, (k + 1) / pieces] of s in [0, 1], piece by
+    piece, the two ends of the interval left out and a coefficient shared by two pieces given once:
+    m = pieces d - 1. From :func:`quintic_at` itself at d + 1 points per piece, by the Bernstein
+    collocation matrix, so there is one interpolant formula; the weights are rationals (e.g. speed,
+    one piece: b1 = qd0 + h qdd0 / 4), recovered to rounding."""
+    d = 5 - deriv
+    x = np.linspace(0.0, 1.0, d + 1)
+    B = np.array([[comb(d, i) * xi**i * (1 - xi) ** (d - i) for i in range(d + 1)] for xi in x])
+    unit = np.eye(6)
+    cols = []
+    for k in range(pieces):
+        s = (k + x) / pieces
+        vals = np.array([[float(quintic_at(unit[j, [0, 3]][None], unit[j, [1, 4]][None], unit[j, [2, 5]][None],
+                                           float(si), 1.0, deriv)[0, 0]) for si in s] for j in range(6)])
+        W = np.linalg.solve(B, vals.T).T  # (6, d + 1), this piece's coefficients
+        cols.append(W[:, 1:] if k < pieces - 1 else W[:, 1:-1])  # its first is the last piece's last
+    W = np.hstack(cols)
+    scale = float(120 * pieces**5)
+    exact = np.round(W * scale) / scale  # exact zeros add no Jacobian entries
+    assert np.allclose(W, exact, rtol=0.0, atol=1e-9), "Bernstein weights of the quintic Hermite are not rational"
+    return exact
+
+
+def bernstein_inner(Q: Any, QD: Any, QDD: Any, h: Any, deriv: int, pieces: int = 1) -> list[Any]:
+    """The inner Bernstein coefficients of q (deriv 0), qd (1) or qdd (2) of the quintic Hermite through knot
+    values (q, qd, qdd), each (n, N+1), on every interval of length h, split into ``pieces`` equal parts:
+    pieces (5 - deriv) - 1 matrices (n, N), in order along the interval (the two end coefficients are the
+    knot values themselves).
+
+    A polynomial on an interval lies in the convex hull of its Bernstein coefficients, so bounds on these
+    and on the knot values hold everywhere between the knots, not only at samples: linear, sufficient
+    (not necessary) constraints; splitting the interval tightens the hull (its excess over the polynomial
+    falls as 1 / pieces^2). Works on numpy arrays and CasADi matrices alike (h may be symbolic).
+    """
+    W = _bernstein_rows(deriv, pieces)
+    terms = (Q[:, :-1], h * QD[:, :-1], h**2 * QDD[:, :-1], Q[:, 1:], h * QD[:, 1:], h**2 * QDD[:, 1:])
+    out = []
+    for i in range(W.shape[1]):
+        v = sum(float(w) * t for w, t in zip(W[:, i], terms, strict=True) if w != 0.0)
+        out.append(v / h**deriv)
+    return out
 
 
 def dense_quintic(tk: np.ndarray, Q: np.ndarray, QD: np.ndarray, QDD: np.ndarray,
@@ -96,4 +147,4 @@ def dense_torque(tau_cols: np.ndarray, hs: bool, S: int) -> np.ndarray:
     return np.vstack([v.reshape(-1, tau_cols.shape[1]), tau_cols[-1:]])
 
 
-__all__ = ["dense_quintic", "dense_torque", "extremum_samples", "knots", "quintic_at"]
+__all__ = ["bernstein_inner", "dense_quintic", "dense_torque", "extremum_samples", "knots", "quintic_at"]

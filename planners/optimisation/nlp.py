@@ -31,10 +31,11 @@ def obstacle_kinds(problem: Any) -> tuple[str, ...]:
 
 
 Bounds = Callable[["CallData"], tuple[Any, Any]]
-#: fractions of every interval where the output trajectory's joint bounds (0), speed (1) and
-#: acceleration (2) limits are imposed. Positions are the smoothest: 3 points for them instead of 7
-#: gave the same answers on thesis-lift and heavy-lift at N = 50 with 14 % fewer constraints.
-INNER_FRACTIONS = {0: (0.25, 0.5, 0.75), 1: tuple(k / 8 for k in range(1, 8)), 2: tuple(k / 8 for k in range(1, 8))}
+#: rad the NLP's joint bounds are pulled in by (not the start and goal, which may sit on a bound): Ipopt
+#: relaxes every bound by 1e-8 max(1, |bound|) (its ``bound_relax_factor``), up to 3.2e-8 rad here, and a
+#: configuration beyond a joint bound is invalid however little; without the guard such an excursion
+#: cost a back-off re-solve (two-link, N = 100, from dijkstra's path)
+Q_GUARD_RAD = 1e-7
 
 
 @dataclass(frozen=True)
@@ -117,11 +118,12 @@ class CallData:
 
     @property
     def q_lo(self) -> np.ndarray:
-        return self.problem.q_min + self.backoff.q_rad
+        """The joint bounds the NLP keeps (rad): the problem's, pulled in by the back-off and ``Q_GUARD_RAD``."""
+        return self.problem.q_min + self.backoff.q_rad + Q_GUARD_RAD
 
     @property
     def q_hi(self) -> np.ndarray:
-        return self.problem.q_max - self.backoff.q_rad
+        return self.problem.q_max - self.backoff.q_rad - Q_GUARD_RAD
 
 
 @dataclass

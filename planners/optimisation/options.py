@@ -57,10 +57,9 @@ class CollocationOptions(PlannerOptions):
         torque_margin: fraction of tau_max kept in reserve at the collocation points, so that the
             limits still hold between them.
         clearance_margin_m: extra clearance from obstacles at the collocation points, m.
-        speed_margin: fraction of qd_max (and of qdd_max) kept in reserve at the collocation points and the
-            7 points inside every interval where they are imposed. Measured on thesis-lift at N = 50: with 0
-            the quintic between those points overshoots the acceleration limit by ~0.2 % and the speed limit
-            by ~0.02 %, which costs two back-off re-solves (23 + 21 + 21 iterations); with 3e-3, one solve.
+        speed_margin: fraction of qd_max (and of qdd_max) kept in reserve at the collocation points and
+            between them (0 by default: the NLP bounds the output's Bernstein coefficients, which bound it
+            everywhere; the 3e-3 of the sampled bounds used before cost thesis-lift 0.4 % at N = 50).
         elastic_weight: weight (per metre, on the objective scaled to 1 at the guess) of slacks that let
             the obstacle constraints give way during the solve (elastic mode); 0 (default) keeps them
             hard. Elastic mode makes a start through an obstacle well conditioned, but a link piercing a
@@ -104,7 +103,7 @@ class CollocationOptions(PlannerOptions):
     torque_margin: float = 1e-3
     clearance_margin_m: float = 1e-3
     acceleration_limits: bool = True
-    speed_margin: float = 3e-3
+    speed_margin: float = 0.0
     elastic_weight: float = 0.0
     max_refinements: int = 3
     segment_checks: int = 1

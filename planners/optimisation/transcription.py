@@ -10,9 +10,13 @@ functions of the variables. Schemes: ``hermite_simpson`` (separated form, midpoi
 Simpson quadrature; Kelly 2017, sec. 4) or ``trapezoidal`` (Kelly 2017, sec. 3). Constraints at
 every collocation point: joint bounds, |tau_j| <= tau_max_j, |qd_j| <= qd_max_j, |qdd_j| <=
 qdd_max_j (each limit the problem has), static torque limits and obstacles at the check columns;
-joint, speed and acceleration bounds also at 3, 7 and 7 points inside every interval of the output
-trajectory (the quintic Hermite interpolant of the knots' q, qd, qdd: linear in the variables, so
-cheap linear constraints that stop the polynomial overshooting a bound it meets at the knots).
+joint, speed and acceleration bounds also on the output trajectory between the knots (the quintic
+Hermite interpolant of the knots' q, qd, qdd), by its Bernstein coefficients on every interval:
+linear in the variables, and by the convex hull property a bound on them holds on the whole
+polynomial, so no margin is needed for it (the 3, 7 and 7 samples per interval used before needed
+a 0.3 % reserve; measured on the four scenarios at N = 25, 50, 100, cold and from dijkstra: the
+hull rows are 1.5-6x faster, 38 % fewer rows at N = 50, cost 0.1-0.5 % less, one more exact answer
+and one more feasible cold start on shelf, no answer lost).
 
 Static mode. N+1 points from start to goal, equally spaced in joint space, minimising the
 trapezoid sum of the static rate c(q) = ||W tau_g(q)||^2 + length_weight under the validity
@@ -41,7 +45,7 @@ import numpy as np
 from dynamics.symbolic import forward_kinematics_expr, inverse_dynamics_expr, static_torques_expr
 from planners.base import PlannerOptionError
 from planners.optimisation.guesses import arc_length, resample, timed_guess
-from planners.optimisation.hermite import knots, quintic_at
+from planners.optimisation.hermite import bernstein_inner, knots, quintic_at
 from planners.optimisation.separation import (
     add_obstacle_constraints,
     declare_separating,
@@ -53,7 +57,7 @@ if TYPE_CHECKING:
     from planners.optimisation.options import CollocationOptions
     from planners.problem import Problem
 
-from planners.optimisation.nlp import INNER_FRACTIONS, Backoff, Builder, CallData, Layout, ShapeKey
+from planners.optimisation.nlp import Backoff, Builder, CallData, Layout, ShapeKey
 
 
 def _symbolic_arm(n: int, ap: Any) -> SimpleNamespace:
@@ -100,6 +104,33 @@ def _torque_bounds(d: CallData, free_ends: bool) -> tuple[np.ndarray, np.ndarray
     if free_ends:
         lim[:, [0, -1]] = 1.0
     return -lim, lim
+
+
+def inner_pieces(hs: bool) -> int:
+    """Pieces per interval of the Bernstein rows (see :func:`planners.optimisation.hermite.bernstein_inner`).
+
+    Hermite-Simpson: 1. Measured on the four scenarios at N = 25, 50, 100 (dynamic, cold and from dijkstra):
+    2 pieces cost 0.01-0.4 % less at N = 25 and the same within 0.05 % from N = 50, at 1.4-5x the time.
+    Trapezoidal: 2. Its knots' accelerations make the interpolant's acceleration hull 2 qdd1 - qdd0, 2 qdd0 -
+    qdd1 between knot values qdd0, qdd1, which keeps a one-piece hull up to 3x wider than the curve: two-link
+    at N = 20 cost 827.3 with one piece, 799.0 with two (and three), 801.8 with the samples used before."""
+    return 1 if hs else 2
+
+
+def _inner_q_bounds(d: CallData, pieces: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the inner Bernstein coefficients of q, (n, m N) with m = 5 pieces - 1, in the order of
+    ``bernstein_inner``'s matrices side by side. The first coefficient of the first interval is the start
+    (q0 + h qd0 / (5 pieces) with qd0 = 0) and the last of the last interval the goal: their bounds admit
+    them, so the guard or a back-off of a bound the start or goal sits on (thesis-lift starts at joint 1's
+    lower bound) stays feasible."""
+    N = d.opt.N
+    m = 5 * pieces - 1
+    lo, hi = np.tile(d.q_lo.reshape(-1, 1), (1, m * N)), np.tile(d.q_hi.reshape(-1, 1), (1, m * N))
+    p = d.problem
+    for col, q in ((0, p.start), (m * N - 1, p.goal)):
+        lo[:, col] = np.minimum(lo[:, col], q)
+        hi[:, col] = np.maximum(hi[:, col], q)
+    return lo, hi
 
 
 def build_layout(key: ShapeKey) -> Layout:
@@ -163,17 +194,18 @@ def _layout_dynamic(key: ShapeKey) -> Layout:
         wq = np.ones(K)
         wq[[0, -1]] = 0.5
 
-    # joint, speed and acceleration bounds between the knots, on the output trajectory
+    # joint, speed and acceleration bounds between the knots, on the output trajectory: its Bernstein
+    # coefficients on every interval (4, 3, 2 per joint and piece), which bound the polynomial everywhere
     kv = [knots(X, hs) for X in (Q, QD, QDD)]
+    pieces = inner_pieces(hs)
     inner = [
-        (0, key.q_bounded, lambda d: (d.q_lo, d.q_hi), "joint bound (between knots)", "rad"),
+        (0, key.q_bounded, lambda d: _inner_q_bounds(d, pieces), "joint bound (between knots)", "rad"),
         (1, key.qd_limited, lambda d: (-d.vmax, d.vmax), "speed limit (between knots)", "rad/s"),
         (2, key.qdd_limited, lambda d: (-d.amax, d.amax), "acceleration limit (between knots)", "rad/s^2"),
     ]
     for deriv, present, bounds, nm, unit in inner:
         if present:
-            b.con(ca.horzcat(*[quintic_at(*kv, fr, h, deriv) for fr in INNER_FRACTIONS[deriv]]), bounds, name=nm,
-                  unit=unit, row_label="joint")
+            b.con(ca.horzcat(*bernstein_inner(*kv, h, deriv, pieces)), bounds, name=nm, unit=unit, row_label="joint")
     TAU = fns["rnea"].map(K)(Q, QD, QDD, ap)
     b.con(TAU / ca.repmat(tau_max, 1, K), lambda d: _torque_bounds(d, True), name="torque limit",
           scale=lambda d: d.problem.tau_max, unit="N·m", row_label="joint", col_times=lambda d: d.times)
