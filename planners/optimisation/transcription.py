@@ -15,7 +15,7 @@ Hermite interpolant of the knots' q, qd, qdd), by its Bernstein coefficients on 
 linear in the variables, and by the convex hull property a bound on them holds on the whole
 polynomial, so no margin is needed for it (the 3, 7 and 7 samples per interval used before needed
 a 0.3 % reserve; measured on the four scenarios at N = 25, 50, 100, cold and from dijkstra: the
-hull rows are 1.5-6x faster, 38 % fewer rows at N = 50, cost 0.1-0.5 % less, one more exact answer
+hull rows are 1.4-12x faster, 38 % fewer rows at N = 50, cost 0.1-0.4 % less, one more exact answer
 and one more feasible cold start on shelf, no answer lost).
 
 Static mode. N+1 points from start to goal, equally spaced in joint space, minimising the
