@@ -308,3 +308,26 @@ def test_a_failing_section_is_a_row_and_the_others_are_kept(monkeypatch, tmp_pat
         rows = list(csv.DictReader(f))
     assert [r["section"] for r in rows[:3]] == ["a", command.FAILED_SECTION, "c"]
     assert rows[1]["case"] == "b" and "RuntimeError: kernel exploded" in rows[1]["status"]
+
+
+def test_networkx_reference_is_the_fastest_of_its_child_runs(monkeypatch):
+    """networkx's time is the best of ``repeats`` child processes (ours is a best of several too), and a child
+    over the time limit makes it None ("not finished"): child outputs faked, three runs of 9, 4 and 7 s."""
+    times = iter([(8.0, 1.0), (3.0, 1.0), (5.0, 2.0)])
+    calls = []
+
+    def fake_run(cmd, **kw):
+        calls.append(kw["timeout"])
+        b, s = next(times)
+        return subprocess.CompletedProcess(cmd, 0, stdout=json.dumps({"cost": 1.0, "build_time_s": b,
+                                                                      "solve_time_s": s}) + "\n", stderr="")
+
+    monkeypatch.setattr(grid.subprocess, "run", fake_run)
+    r = grid._networkx(5.0, "thesis-lift", 60.0, repeats=3)
+    assert (r["build_time_s"], r["solve_time_s"]) == (3.0, 1.0) and calls == [60.0] * 3
+
+    def too_slow(cmd, **kw):
+        raise subprocess.TimeoutExpired(cmd, kw["timeout"])
+
+    monkeypatch.setattr(grid.subprocess, "run", too_slow)
+    assert grid._networkx(5.0, "thesis-lift", 60.0) is None

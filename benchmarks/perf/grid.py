@@ -10,7 +10,7 @@ at 10, 5, 3 and 2 deg (``--quick``: 10 deg), our ``dijkstra`` end to end (lattic
   as ours, so the ratio isolates CSR assembly + solve against our search);
 
 Ours and both scipy variants are timed interleaved, best of ``GRID_REPEATS`` (3) each;
-networkx where it finishes within a minute (run in a child process with that limit),
+networkx where it finishes within a minute (best of ``NETWORKX_REPEATS`` child processes with that limit),
 peak traced memory (``tracemalloc``: numpy allocations; scipy's C heap and Python
 objects of networkx are partly invisible to it, so its figures are lower bounds),
 expansions, edge relaxations per second (ours: edges relaxed by the search / search time;
@@ -51,6 +51,7 @@ GRID_SCENARIO = "thesis-lift"
 GRID_RESOLUTIONS_DEG = (10.0, 5.0, 3.0, 2.0)
 GRID_QUICK_RESOLUTIONS_DEG = (10.0,)
 NETWORKX_LIMIT_S = 60.0
+NETWORKX_REPEATS = 2  # child processes; the fastest is the reference
 LATTICE_CHECK_SCENARIO = "shelf"
 LATTICE_CHECK_RES_DEG = 2.0
 LATTICE_CHECK_QUICK_RES_DEG = 10.0
@@ -224,22 +225,30 @@ print(json.dumps(networkx_reference(float(sys.argv[1]), sys.argv[2])))
 """
 
 
-def _networkx(res_deg: float, scenario: str, limit_s: float, in_process: bool = False) -> dict[str, Any] | None:
-    """networkx on our lattice, in a child process killed after limit_s (None then), or in this one."""
+def _networkx(res_deg: float, scenario: str, limit_s: float, in_process: bool = False,
+              repeats: int = NETWORKX_REPEATS) -> dict[str, Any] | None:
+    """networkx on our lattice, the fastest (build + solve) of ``repeats`` child processes, each killed after
+    limit_s (None then), or once in this one. Best of several like ours: one run on a VM whose speed drifts
+    by up to 2x measured networkx at 5.9 and 11.4 s in two perf runs, which moved the ratio by as much."""
     try:
         import networkx  # noqa: F401
     except ImportError:
         return None
     if in_process:
         return networkx_reference(res_deg, scenario)
-    try:
-        out = subprocess.run([sys.executable, "-c", _NX_CHILD, str(res_deg), scenario], capture_output=True,
-                             text=True, timeout=limit_s, check=True)
-    except subprocess.TimeoutExpired:
-        return None
-    except subprocess.CalledProcessError as exc:
-        raise LiftbenchError(f"networkx reference failed: {exc.stderr.strip()[-500:]}") from exc
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    best: dict[str, Any] | None = None
+    for _ in range(repeats):
+        try:
+            out = subprocess.run([sys.executable, "-c", _NX_CHILD, str(res_deg), scenario], capture_output=True,
+                                 text=True, timeout=limit_s, check=True)
+        except subprocess.TimeoutExpired:
+            return None
+        except subprocess.CalledProcessError as exc:
+            raise LiftbenchError(f"networkx reference failed: {exc.stderr.strip()[-500:]}") from exc
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        if best is None or r["build_time_s"] + r["solve_time_s"] < best["build_time_s"] + best["solve_time_s"]:
+            best = r
+    return best
 
 
 PLAN_1DEG_CASE = f"{GRID_SCENARIO}@1deg plan"
