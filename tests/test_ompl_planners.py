@@ -185,7 +185,11 @@ def test_rrtstar_stops_on_time(two_link):
     plan = get_planner("rrtstar").plan(two_link, Budget(time_limit_s=0.3, seed=1))
     check_solution(two_link, plan)
     assert plan.stats["stop_reason"] == "time"
-    assert plan.progress[-1][0] <= 0.3 + 1e-6
+    # no timed assertion: the check that records a sample at or past the deadline is the one that stops
+    # the solve (its time exceeds 0.3 s by the last iteration's length on a slow machine)
+    times = [t for t, _ in plan.progress]
+    assert times == sorted(times) and times[-1] <= plan.stats["ompl_solve_time_s"]
+    assert sum(t >= 0.3 for t in times) <= 1
 
 
 def test_same_seed_same_path(thesis):
