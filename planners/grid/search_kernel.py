@@ -437,6 +437,19 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
         hs -= 1
         if hs > 0:
             _sift_down(hk, hv, pos, rank, 0, hs, hk[hs], hv[hs])
+            if trace is None:
+                # the new top is probably the next node to expand: its rows asked for now arrive while this
+                # node is expanded (a popped node's rows were last touched when it was pushed, long evicted;
+                # with the neighbours' pos rows below, 2 deg thesis-lift forward search 1.43x, from both
+                # ends on two threads 1.11x, geometric means of 5 interleaved process pairs; 1 deg plan 1.15x)
+                nxt = hv[0]
+                prefetch(nd, nxt)
+                prefetch(bits, nxt)
+                prefetch(pos, nxt)
+                if rate is not None:
+                    prefetch(rate, nxt)
+                if goal_mask is not None:
+                    prefetch(goal_mask, nxt)
         pos[v] = _POS_CLOSED
         if closed is not None:
             closed[v >> 3] |= np.uint8(1 << (v & 7))
@@ -479,12 +492,17 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
             # A* on heavy-lift 0.83x, the whole 1 deg plan 0.82x in 3 pairs; not with the closed bitmap,
             # whose skipped neighbours are never read: the extended stencil at 3 deg was 1.1x slower with
             # it). A block of the lazily committed state not yet written is no fault: a prefetch is a hint.
+            # pos is read when the relaxation succeeds; the graph's rates (compact layout) after the bound
+            # passes: asked for too (the rates: 1 deg plan 1.1x, 4 of 5 interleaved pairs).
             for byte in range(nbytes):
                 b8 = bits[v, byte]
                 d = byte * 8
                 while b8 != 0:
                     if b8 & 1:
                         prefetch(nd, v + dir_off[d])
+                        prefetch(pos, v + dir_off[d])
+                        if rate is not None:
+                            prefetch(rate, v + dir_off[d])
                     b8 >>= 1
                     d += 1
         ecost = dir_len  # (unused without an exact model; typed like the cost buffer)
