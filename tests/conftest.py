@@ -7,8 +7,6 @@ before); ``LIFTBENCH_TEST_PREWARM=0`` turns it off.
 from __future__ import annotations
 
 import os
-import sys
-from pathlib import Path
 
 _REPORT: list[str] = []
 
@@ -19,8 +17,7 @@ def pytest_configure(config) -> None:
     workers = getattr(config.option, "numprocesses", None)
     if not workers or getattr(config.option, "collectonly", False):
         return
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from prewarm import prewarm
+    from prewarm import prewarm  # tests/ is on sys.path: pytest put it there to import this conftest
 
     seconds, problems = prewarm()
     _REPORT.append(f"numba caches prewarmed in {seconds:.1f} s before the workers started")

@@ -1,8 +1,8 @@
 """Fill numba's on-disk cache before pytest-xdist starts its workers (see ``conftest.py``).
 
 From a fresh checkout every xdist worker compiled the kernels its test files reach, each worker the
-same kernels again: about 185 s of a 327 s suite on the 2-core VM was compilation. Here the
-controller compiles them once, in ``len(STAGE[i])`` processes side by side per stage, and the workers
+same kernels again: about 185 s of a 332 s suite on the 2-core VM was compilation. Here the
+controller compiles them once, in ``len(STAGES[i])`` processes side by side per stage, and the workers
 load them from the cache. The stages are ordered so that a stage reuses what the stages before it
 compiled (the lattice planners' plans run the search kernel, the lattice helpers and the motion
 check); within a stage the processes compile disjoint kernels (cold, one process each, on the
