@@ -123,8 +123,9 @@ def use_closed_bitmap(graph: StrideGraph) -> bool:
     exact edge costs (the extended stencil), whose relaxations read nothing of a neighbour but its g. On the
     thesis-lift lattice, the kernels run interleaved in one process, best of 4-9: extended at 3 deg 17 %
     faster; full (trapezoid, g and rate side by side) 12 % slower at 5 and 2 deg, where the bitmap's load
-    and branch come on top of a line the neighbour's rate needs anyway. (A software prefetch of the next
-    node's neighbours, tried with it, gained nothing on either.)"""
+    and branch come on top of a line the neighbour's rate needs anyway. The neighbours' g and heap positions
+    are prefetched with it all the same (see ``_run``), closed ones included: the bitmap saves the loads and
+    the branches on g, not the cache lines."""
     return graph.exact is not None
 
 
@@ -253,7 +254,13 @@ def _less(ka, va, kb, vb, rank):
 @njit(cache=True)
 def _sift_up(hk, hv, pos, rank, i, k, v):
     """Move the hole at i up until (k, v) fits, then place it there."""
-    while i > 0:
+    _rise(hk, hv, pos, rank, i, 0, k, v)
+
+
+@njit(cache=True, inline="always")
+def _rise(hk, hv, pos, rank, i, top, k, v):
+    """:func:`_sift_up` that stops at slot ``top`` (the bottom-up sift-down's second half)."""
+    while i > top:
         p = (i - 1) // ARITY
         if _less(k, v, hk[p], hv[p], rank):
             hk[i] = hk[p]
@@ -269,7 +276,15 @@ def _sift_up(hk, hv, pos, rank, i, k, v):
 
 @njit(cache=True)
 def _sift_down(hk, hv, pos, rank, i, size, k, v):
-    """Move the hole at i down until (k, v) fits, then place it there."""
+    """Move the hole at i down until (k, v) fits, then place it there.
+
+    Bottom-up: the hole first goes down the path of smallest children to a leaf (the children compared
+    with each other only), then (k, v) rises from there, no higher than i. The entry placed after a pop is
+    the heap's last, which belongs near the bottom, so this skips most comparisons with it and their
+    unpredictable branches: the search 1.02-1.05x at 2 deg (both ends, forward) and 1 deg, the two sifts
+    alternating in one process, 3-8 rounds. The same pops: (key, index) is a strict total order (so is
+    (key, rank) with distinct ranks), so which entry is the smallest never depends on the arrangement."""
+    i0 = i
     while True:
         c = ARITY * i + 1
         if c >= size:
@@ -282,16 +297,11 @@ def _sift_down(hk, hv, pos, rank, i, size, k, v):
                 c = cc
                 bk = hk[cc]
                 bv = hv[cc]
-        if _less(bk, bv, k, v, rank):
-            hk[i] = bk
-            hv[i] = bv
-            pos[bv] = i
-            i = c
-        else:
-            break
-    hk[i] = k
-    hv[i] = v
-    pos[v] = i
+        hk[i] = bk
+        hv[i] = bv
+        pos[bv] = i
+        i = c
+    _rise(hk, hv, pos, rank, i, i0, k, v)
 
 
 @njit(cache=True)
@@ -486,14 +496,17 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
             rv = nd[v, 1]
         else:
             rv = rate[v]
-        if closed is None and trace is None:
+        if trace is None:
             # every neighbour's g asked for before the first is read, so that their cache misses overlap
             # (full stencil: search 0.89x at 2 deg on thesis-lift in the geometric mean of 9 process pairs,
-            # A* on heavy-lift 0.83x, the whole 1 deg plan 0.82x in 3 pairs; not with the closed bitmap,
-            # whose skipped neighbours are never read: the extended stencil at 3 deg was 1.1x slower with
-            # it). A block of the lazily committed state not yet written is no fault: a prefetch is a hint.
-            # pos is read when the relaxation succeeds; the graph's rates (compact layout) after the bound
-            # passes: asked for too (the rates: 1 deg plan 1.1x, 4 of 5 interleaved pairs).
+            # A* on heavy-lift 0.83x, the whole 1 deg plan 0.82x in 3 pairs). A block of the lazily committed
+            # state not yet written is no fault: a prefetch is a hint. pos is read when the relaxation
+            # succeeds; the graph's rates (compact layout) after the bound passes: asked for too (the rates:
+            # 1 deg plan 1.1x, 4 of 5 interleaved pairs). With the closed bitmap (extended stencil) every
+            # neighbour is asked for too, before its 98 costs are computed, which covers the misses: the
+            # search at 2 deg 1.21x (thesis-lift, both ends), 1.15x (shelf, heavy-lift), 1.34x (forward), at
+            # 3 deg 0.96x (cache-resident), the old and this kernel alternating in one process, 4-10 rounds;
+            # prefetching only the neighbours the bitmap leaves open was no faster at 2 deg (its branches).
             for byte in range(nbytes):
                 b8 = bits[v, byte]
                 d = byte * 8
@@ -501,7 +514,7 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
                     if b8 & 1:
                         prefetch(nd, v + dir_off[d])
                         prefetch(pos, v + dir_off[d])
-                        if rate is not None:
+                        if rate is not None and exact is None:
                             prefetch(rate, v + dir_off[d])
                     b8 >>= 1
                     d += 1
