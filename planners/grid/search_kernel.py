@@ -85,6 +85,7 @@ ARITY = 4  # children per heap node: half the depth of a binary heap (measured f
 HEAP_START = 1 << 14  # initial heap capacity (entries); doubled when full
 COMPACT_NODES = 1 << 22  # from this many nodes on, the rates are read from the graph instead of copied
 TOUCH_SHIFT = 6  # nodes per block of the ``touched`` map of _run: 64
+PREFETCH_CLOSED_NODES = 1 << 20  # with the closed bitmap, neighbours are prefetched from this many nodes on (_run)
 FRESH_SHIFT = 10  # nodes per block of the ``fresh`` map of _run: 1024 (g 8 kB, pos 4 kB, parent 1 kB)
 
 
@@ -124,8 +125,8 @@ def use_closed_bitmap(graph: StrideGraph) -> bool:
     thesis-lift lattice, the kernels run interleaved in one process, best of 4-9: extended at 3 deg 17 %
     faster; full (trapezoid, g and rate side by side) 12 % slower at 5 and 2 deg, where the bitmap's load
     and branch come on top of a line the neighbour's rate needs anyway. The neighbours' g and heap positions
-    are prefetched with it all the same (see ``_run``), closed ones included: the bitmap saves the loads and
-    the branches on g, not the cache lines."""
+    are prefetched with it all the same on lattices beyond the cache (``PREFETCH_CLOSED_NODES``, see
+    ``_run``), closed ones included: the bitmap saves the loads and the branches on g, not the lines."""
     return graph.exact is not None
 
 
@@ -496,17 +497,18 @@ def _run(nd, rate, bits, dir_off, dir_len, h, weight, allowed, rank,
             rv = nd[v, 1]
         else:
             rv = rate[v]
-        if trace is None:
+        if trace is None and (closed is None or nd.shape[0] >= PREFETCH_CLOSED_NODES):
             # every neighbour's g asked for before the first is read, so that their cache misses overlap
             # (full stencil: search 0.89x at 2 deg on thesis-lift in the geometric mean of 9 process pairs,
             # A* on heavy-lift 0.83x, the whole 1 deg plan 0.82x in 3 pairs). A block of the lazily committed
             # state not yet written is no fault: a prefetch is a hint. pos is read when the relaxation
             # succeeds; the graph's rates (compact layout) after the bound passes: asked for too (the rates:
             # 1 deg plan 1.1x, 4 of 5 interleaved pairs). With the closed bitmap (extended stencil) every
-            # neighbour is asked for too, before its 98 costs are computed, which covers the misses: the
-            # search at 2 deg 1.21x (thesis-lift, both ends), 1.15x (shelf, heavy-lift), 1.34x (forward), at
-            # 3 deg 0.96x (cache-resident), the old and this kernel alternating in one process, 4-10 rounds;
-            # prefetching only the neighbours the bitmap leaves open was no faster at 2 deg (its branches).
+            # neighbour is asked for too, before its 98 costs are computed, which covers the misses, on
+            # lattices of PREFETCH_CLOSED_NODES and more: the search at 2 deg (2.1 M nodes) 1.21x (thesis-lift,
+            # both ends), 1.15x (shelf, heavy-lift), 1.34x (forward); at 3 deg (0.6 M nodes, its state in
+            # cache) 0.96x; the old and this kernel alternating in one process, 4-10 rounds. Prefetching
+            # only the neighbours the bitmap leaves open was 0.96x of this at 2 deg (its branches).
             for byte in range(nbytes):
                 b8 = bits[v, byte]
                 d = byte * 8
