@@ -316,11 +316,18 @@ def search_bidirectional(
             raise ValueError(f"{what} nodes {nodes.tolist()} outside the graph of {N} nodes")
     sc = np.ascontiguousarray(np.broadcast_to(np.asarray(start_cost, dtype=np.float64), starts.shape))
     gc = np.ascontiguousarray(np.broadcast_to(np.asarray(goal_cost, dtype=np.float64), goals.shape))
-    fwd = _Half(graph, starts, sc, graph.exact)
-    bwd = _Half(graph, goals, gc, thread_copy(graph.exact))
     if parallel is None:
         parallel = cores() >= 2
     pool = shared_pool() if parallel else None
+    if pool is None:
+        fwd = _Half(graph, starts, sc, graph.exact)
+        bwd = _Half(graph, goals, gc, thread_copy(graph.exact))
+    else:  # the halves' arrays written side by side (at 2 deg 30-80 ms of a 0.5 s search: the search 1.03x)
+        fut = pool.submit(_Half, graph, goals, gc, thread_copy(graph.exact))
+        try:
+            fwd = _Half(graph, starts, sc, graph.exact)
+        finally:
+            bwd = fut.result()
 
     def both(f_fwd, f_bwd) -> None:
         if pool is None:
