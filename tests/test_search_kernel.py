@@ -403,3 +403,48 @@ def test_compact_layout_equals_scipy(seed, monkeypatch):
             res = search(g, start, goal, heuristic=h, allowed=allowed)
             assert res.cost == pytest.approx(dist[goal], rel=1e-12)
             assert res.path.tolist() == _scipy_path(pred, start, goal)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+@pytest.mark.parametrize("ranked", [False, True])
+def test_heap_pops_in_key_then_index_order(seed, ranked):
+    """The 4-ary heap's sifts (the bottom-up sift-down included), driven as the kernel drives them: pushes,
+    decreases of keys on the heap and pops, with many equal keys. The pops must come out in the order of
+    Python's ``sorted`` over (key, index) (or (key, rank)) of the entries present at each pop."""
+    rng = np.random.default_rng(seed)
+    n = 400
+    rank = rng.permutation(n).astype(np.int64) if ranked else None
+    hk = np.empty(n + 1)
+    hv = np.empty(n + 1, np.int32)
+    pos = np.full(n, -1, np.int32)
+    size = 0
+    keys: dict[int, float] = {}
+    popped = []
+    oracle = []
+    for _ in range(3000):
+        op = rng.random()
+        if op < 0.45:  # push a node not on the heap, or decrease the key of one that is
+            v = int(rng.integers(n))
+            k = float(rng.integers(0, 40))  # small integers: ties are frequent
+            if v in keys:
+                if k < keys[v]:
+                    keys[v] = k
+                    search_kernel._sift_up(hk, hv, pos, rank, int(pos[v]), k, v)
+            else:
+                keys[v] = k
+                size += 1
+                search_kernel._sift_up(hk, hv, pos, rank, size - 1, k, v)
+        elif size > 0:  # pop, as _run does: the last entry placed by the sift-down from the root
+            order = sorted(keys, key=lambda u: (keys[u], u if rank is None else int(rank[u])))
+            oracle.append(order[0])
+            v = int(hv[0])
+            popped.append(v)
+            size -= 1
+            if size > 0:
+                search_kernel._sift_down(hk, hv, pos, rank, 0, size, float(hk[size]), int(hv[size]))
+            pos[v] = -2
+            del keys[v]
+        for slot in range(size):  # every node's recorded slot holds it
+            assert pos[hv[slot]] == slot
+    assert len(popped) > 500
+    assert popped == oracle
