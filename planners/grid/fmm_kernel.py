@@ -51,14 +51,19 @@ so every change here is measured), software prefetch of the neighbours (2-7 %, n
 intrinsic), the heap's sifts called instead of inlined, with or without reference counting (29 %
 slower; the search kernel's sifts measured the other way). On thesis-lift's whole 2 deg grid
 (2.1 M nodes, no early stop), best of 4: scikit-fmm 1.68 s, this kernel 0.51 s.
+Passes over the whole grid: four, not nine (numpy's fills counted): the padded arrays written once, padding
+included; 1 / speed^2 in the pass that freezes the source's borders; the first narrow band found from the
+source's frozen nodes; at the end only the band's tentative values reset to inf (t starts at inf: a
+node's t is read only once it is frozen) and the flags' sign bits cleared. heavy-lift's 2 deg grid, the
+set-up alone (a front stopped at once), interleaved, best of 6: 65 ms -> 50 ms; the whole 2 deg plan,
+interleaved in one process, geometric mean of 10-16 rounds: 1.00-1.13x on the four scenes (the march
+itself unchanged).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
-
-from planners.grid.lattice import step_coords
 
 FAR, NARROW, FROZEN, MASK = 0, 1, 2, 3
 # One byte per node: the state above in bits 0-1, phi's sign in bits 2-3 (the march reads phi only
@@ -279,21 +284,29 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
     s2 = shift[2] if n > 2 else 0
     idx2 = 1 / h / h
     hk, hv, pos = work
+    # the frozen nodes, first the source's (for the narrow band below), then the tie groups of the march
+    todo = np.empty(P, np.int64)
     frozen = 0
-    # source, first the zeros of phi; phi's sign into the flag byte
+    # source, first the zeros of phi; phi's sign into the flag byte. t of a node not frozen is never read
+    # (every read of a neighbour's t is behind its frozen flag): inf from the start, so that at the end
+    # only the narrow band's tentative values are reset, not the grid
     for i in range(P):
         f = flag[U(i)]
         if f != MASK and not (speed[U(i)] >= EPS):
             f = MASK
-        t[U(i)] = MAX_DOUBLE
+        t[U(i)] = np.inf
         if f != MASK and phi[U(i)] == 0.0:
             f = FROZEN
             t[U(i)] = 0.0
+            todo[U(frozen)] = i
             frozen += 1
         flag[U(i)] = f | (PHI_POS if phi[U(i)] > 0 else (PHI_NEG if phi[U(i)] < 0 else 0))
     # then the nodes next to a sign change (linear interpolation's distance, per axis the nearer),
-    # their distance turned into time at once (this pass reads only phi and the masks)
+    # their distance turned into time at once (this pass reads only phi, the masks and the node's own
+    # speed); in the same pass the update's 1 / speed^2, computed once per node, not once per update
     for i in range(P):
+        sp = speed[U(i)]
+        speed[U(i)] = 1 / (sp * sp)
         if flag[U(i)] & STATE != FAR:
             continue
         borders = False
@@ -313,39 +326,39 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
                 dsum += 1 / ld / ld
         if borders:
             dist = -np.sqrt(1 / dsum) if phi[U(i)] < 0 else np.sqrt(1 / dsum)
-            t[U(i)] = abs(dist / speed[U(i)])
+            t[U(i)] = abs(dist / sp)
             flag[U(i)] += FROZEN - FAR
+            todo[U(frozen)] = i
             frozen += 1
     stats[0] = frozen
     if frozen == 0:
         for i in range(P):
-            t[U(i)] = np.inf
             flag[U(i)] &= STATE
         return NO_SOURCE
-    for i in range(P):  # the update reads 1 / speed^2: computed once per node, not once per update
-        sp = speed[U(i)]
-        speed[U(i)] = 1 / (sp * sp)
     size = 0
     pushes = 0
     status = OK
     bad = UNREACHABLE if order == 2 else NEGATIVE_DISC
-    # the narrow band: far nodes with a frozen neighbour
-    for i in range(P):
-        if flag[U(i)] & STATE != FAR:
-            continue
-        near = False
+    # the narrow band: far nodes with a frozen neighbour, each updated once from all of them (found from the
+    # frozen nodes, not by a pass over the grid; the order of the pushes changes no value: see the march)
+    for k in range(frozen):
         for d in range(n):
-            if flag[U(i + shift[d])] & STATE == FROZEN or flag[U(i - shift[d])] & STATE == FROZEN:
-                near = True
-        if near:
-            flag[U(i)] += NARROW - FAR
-            v = _update_once(i, order, speed, t, flag, shift, idx2)
-            if not (v < np.inf):
-                status = bad
+            for jj in range(2):
+                i = todo[U(k)] + (shift[d] if jj else -shift[d])
+                if flag[U(i)] & STATE != FAR:
+                    continue
+                flag[U(i)] += NARROW - FAR
+                v = _update_once(i, order, speed, t, flag, shift, idx2)
+                if not (v < np.inf):
+                    status = bad
+                    break
+                t[U(i)] = v
+                size = _push(hk, hv, pos, size, abs(v), i)
+                pushes += 1
+            if status != OK:
                 break
-            t[U(i)] = v
-            size = _push(hk, hv, pos, size, abs(v), i)
-            pushes += 1
+        if status != OK:
+            break
     n_watch = watch.shape[0]
     seen = 0
     distinct = 0
@@ -360,7 +373,6 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
     if n_watch > 0 and distinct == 0:
         distinct = -1  # only masked nodes watched: no stop
     n_watch = distinct
-    todo = np.empty(P, np.int64)
     while size > 0 and status == OK:
         if n_watch > 0 and seen == n_watch:
             break
@@ -419,11 +431,10 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
                     break
             if status != OK:
                 break
+    for k in range(size):  # the narrow band's tentative values (every narrow node is on the heap)
+        t[U(hv[U(k)])] = np.inf
     for i in range(P):
-        f = flag[U(i)] & STATE
-        flag[U(i)] = f
-        if f != FROZEN:
-            t[U(i)] = np.inf
+        flag[U(i)] &= STATE
     stats[0] = frozen
     stats[1] = pushes
     stats[2] = seen
@@ -432,32 +443,54 @@ def march(phi, speed, flag, shift, h, order, narrow, watch, t, stats, work):
 
 @njit(cache=True, nogil=True)
 def _point_source(valid, rate, shape, q_lo, h, goal, r0, floor, phi, speed, flag):
-    """Fill the padded arrays of a point source: phi = ||q - goal|| - r0 (summed over the axes in
-    order, as numpy's broadcast sum does), speed = 1 / max(rate, floor) (1 where invalid), the flags."""
+    """Fill the padded arrays of a point source, every node: phi = ||q - goal|| - r0 (summed over the axes
+    in order, as numpy's broadcast sum does), speed = 1 / max(rate, floor) (1 where invalid), the flags;
+    the padding phi 0, speed 1, masked. Row by row of the last axis: the other axes' squares are summed
+    once per row, the last axis's once per grid."""
     n = shape.shape[0]
-    pshape = np.empty(n, np.int64)
-    for d in range(n):
-        pshape[d] = shape[d] + 2 * PAD
-    pst = np.ones(n, np.int64)
-    for d in range(n - 2, -1, -1):
-        pst[d] = pst[d + 1] * pshape[d + 1]
-    N = valid.shape[0]
-    k = np.zeros(n, np.int64)  # node i's coordinates, counted up like an odometer
-    for i in range(N):
-        pi = 0
-        d2 = 0.0
-        for d in range(n):
-            x = q_lo[d] + k[d] * h - goal[d]
-            d2 += x * x
-            pi += (k[d] + PAD) * pst[d]
-        step_coords(k, shape)
-        phi[pi] = np.sqrt(d2) - r0
-        if valid[i]:
-            speed[pi] = 1.0 / max(rate[i], floor)
-            flag[pi] = FAR
-        else:
-            speed[pi] = 1.0
-            flag[pi] = MASK
+    last = shape[n - 1]
+    plast = last + 2 * PAD
+    rows = 1
+    for d in range(n - 1):
+        rows *= shape[d] + 2 * PAD
+    xsq = np.empty(last)
+    for c in range(last):
+        x = q_lo[n - 1] + c * h - goal[n - 1]
+        xsq[c] = x * x
+    prow = np.zeros(max(n - 1, 1), np.int64)  # the row's padded coordinates, counted up like an odometer
+    i = 0  # the node's index in the grid (unpadded)
+    pi = 0
+    for _ in range(rows):
+        inside = True
+        s = 0.0
+        for d in range(n - 1):
+            kd = prow[d] - PAD
+            if kd < 0 or kd >= shape[d]:
+                inside = False
+            x = q_lo[d] + kd * h - goal[d]
+            s += x * x
+        for c in range(plast):
+            if inside and PAD <= c < PAD + last:
+                phi[pi] = np.sqrt(s + xsq[c - PAD]) - r0
+                if valid[i]:
+                    speed[pi] = 1.0 / max(rate[i], floor)
+                    flag[pi] = FAR
+                else:
+                    speed[pi] = 1.0
+                    flag[pi] = MASK
+                i += 1
+            else:
+                phi[pi] = 0.0
+                speed[pi] = 1.0
+                flag[pi] = MASK
+            pi += 1
+        d = n - 2
+        while d >= 0:
+            prow[d] += 1
+            if prow[d] < shape[d] + 2 * PAD:
+                break
+            prow[d] = 0
+            d -= 1
 
 
 def point_source_march(valid: np.ndarray, rate: np.ndarray, shape: tuple[int, ...], q_lo: np.ndarray, h: float,
@@ -476,9 +509,9 @@ def point_source_march(valid: np.ndarray, rate: np.ndarray, shape: tuple[int, ..
     shape = tuple(int(m) for m in shape)
     pshape = padded_shape(shape)
     P = int(np.prod(pshape, dtype=np.int64))
-    phi = np.zeros(P)
-    speed = np.ones(P)
-    flag = np.full(P, MASK, np.int8)
+    phi = np.empty(P)  # every node written by _point_source, the padding too
+    speed = np.empty(P)
+    flag = np.empty(P, np.int8)
     _point_source(np.ascontiguousarray(valid, np.bool_), np.ascontiguousarray(rate, np.float64),
                   np.asarray(shape, np.int64), np.asarray(q_lo, np.float64), float(h), np.asarray(goal, np.float64),
                   float(r0), float(floor), phi, speed, flag)
