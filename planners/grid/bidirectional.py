@@ -2,7 +2,10 @@
 from the goal nodes, on two cores at once, exact on the lattice.
 
 Each half is the kernel of :mod:`planners.grid.search_kernel` (the same compiled expansion loop,
-with no goal), run for ``ROUND`` expansions per round; the rounds are separated by barriers. A
+with no goal), run for ``ROUND`` expansions per round; the rounds are separated by barriers (the two
+threads hand off by spinning, :class:`planners.grid.threads.Lockstep`: on this VM a thread woken from
+the pool's queue took 0.1 ms or more, four times per round; the 1 deg search 1.09x, 2 deg 0.96-1.04x,
+the old and the new hand-off alternating in one process, 3-10 rounds). A
 *meeting* is a node reached by both halves, or an edge (x, y) with x reached forward and y
 backward; its cost g_f(x) [+ w(x, y)] + g_b(y) is the cost of a real path start -> x -> y -> goal.
 mu is the cheapest meeting found.
@@ -52,7 +55,7 @@ from numba import njit
 from planners.grid import search_kernel as sk
 from planners.grid.exact_edges import node_edge_costs, thread_copy
 from planners.grid.search_kernel import TOUCH_SHIFT, SearchResult, StrideGraph, trapezoid
-from planners.grid.threads import cores, shared_pool
+from planners.grid.threads import Lockstep, cores, shared_pool
 
 ROUND = 8192  # expansions per half and round (two barriers per round, about 0.1 ms)
 MIN_NODES = 1 << 15  # below this the forward search is as fast (a few rounds' overhead)
@@ -329,39 +332,42 @@ def search_bidirectional(
         finally:
             bwd = fut.result()
 
+    # the halves meet twice per round (hundreds of rounds at 1 deg): handed off by spinning, not the pool's queue
+    lockstep = Lockstep(pool) if pool is not None else None
+
     def both(f_fwd, f_bwd) -> None:
-        if pool is None:
+        if lockstep is None:
             f_fwd()
             f_bwd()
-            return
-        fut = pool.submit(f_bwd)
-        try:
-            f_fwd()
-        finally:
-            fut.result()
+        else:
+            lockstep.both(f_fwd, f_bwd)
 
-    status = "unreachable"
-    rounds = 0
-    tops = (fwd.top, bwd.top)  # tops at the end of the last round, whose settled nodes are scanned next
-    while True:
-        both(lambda: fwd.scan(bwd), lambda: bwd.scan(fwd))
-        mu = min(fwd.best[0], bwd.best[0])
-        if tops[0] + tops[1] >= mu:
-            status = "found" if mu < math.inf else "unreachable"
-            break
-        if deadline is not None and time.perf_counter() > deadline:
-            status = "timeout"
-            break
-        step = ROUND
-        if max_expansions is not None:
-            left = int(max_expansions) - int(fwd.cnt[sk._EXP] + bwd.cnt[sk._EXP])
-            if left <= 0:
-                status = "limit"
+    try:
+        status = "unreachable"
+        rounds = 0
+        tops = (fwd.top, bwd.top)  # tops at the end of the last round, whose settled nodes are scanned next
+        while True:
+            both(lambda: fwd.scan(bwd), lambda: bwd.scan(fwd))
+            mu = min(fwd.best[0], bwd.best[0])
+            if tops[0] + tops[1] >= mu:
+                status = "found" if mu < math.inf else "unreachable"
                 break
-            step = max(1, min(step, left // 2))
-        both(lambda n=step: fwd.expand(n), lambda n=step: bwd.expand(n))
-        tops = (fwd.top, bwd.top)
-        rounds += 1
+            if deadline is not None and time.perf_counter() > deadline:
+                status = "timeout"
+                break
+            step = ROUND
+            if max_expansions is not None:
+                left = int(max_expansions) - int(fwd.cnt[sk._EXP] + bwd.cnt[sk._EXP])
+                if left <= 0:
+                    status = "limit"
+                    break
+                step = max(1, min(step, left // 2))
+            both(lambda n=step: fwd.expand(n), lambda n=step: bwd.expand(n))
+            tops = (fwd.top, bwd.top)
+            rounds += 1
+    finally:
+        if lockstep is not None:
+            lockstep.close()
 
     path = np.empty(0, np.int64)
     cost = math.inf
