@@ -72,6 +72,40 @@ def test_the_kernel_equals_scikit_fmm_bit_for_bit_on_random_grids():
     assert dims == {1, 2, 3, 4}  # the march's two update paths: up to 3-D inlined, 4-D a call
 
 
+def test_the_point_source_march_equals_scikit_fmm_on_1_to_4_axes():
+    """point_source_march builds phi, speed and the padding itself, row by row: scikit-fmm on phi and speed
+    built here with numpy (the planner's recipe: phi = ||q - source|| - r0, speed = 1 / max(rate, floor))."""
+    rng = np.random.default_rng(20261217)
+    for n, m in ((1, 40), (2, 23), (3, 11), (4, 7)):
+        shape = tuple(int(x) for x in rng.integers(m - 3, m + 1, size=n))
+        h = float(rng.uniform(0.05, 0.5))
+        q_lo = rng.uniform(-1.0, 1.0, size=n)
+        source = q_lo + (np.asarray(shape) - 1) * h * rng.uniform(0.2, 0.8, size=n)
+        r0, floor = 1.5 * h, 1e-3
+        valid = rng.random(shape) > (0.0 if n == 1 else 0.15)  # (a masked node cuts a line in two)
+        rate = rng.uniform(0.0, 2.0, size=shape)
+        axes = [q_lo[a] + np.arange(shape[a]) * h - source[a] for a in range(n)]
+        d2 = np.zeros(shape)
+        for a in range(n):
+            sh = [1] * n
+            sh[a] = shape[a]
+            d2 += (axes[a] ** 2).reshape(sh)
+        phi = np.sqrt(d2) - r0
+        speed = 1.0 / np.maximum(rate, floor)
+        for order in (1, 2):
+            ref = _oracle(phi, speed, valid, h, order)
+            t, status, _ = fk.point_source_march(valid.reshape(-1), rate.reshape(-1), shape, q_lo, h, source,
+                                                 r0, floor, order)
+            if isinstance(ref, Exception):
+                assert status != fk.OK
+                continue
+            assert status == fk.OK
+            assert t.shape == shape
+            assert np.isfinite(t).sum() > valid.sum() // 2
+            assert np.array_equal(np.isfinite(t), np.isfinite(ref))
+            assert np.array_equal(t[np.isfinite(t)], ref[np.isfinite(ref)])  # the same floats
+
+
 def test_the_kernel_equals_scikit_fmm_with_a_narrow_band():
     rng = np.random.default_rng(7)
     done = 0

@@ -60,3 +60,10 @@ def test_close_returns_the_thread_to_the_pool():
         ls.close()
         ls.close()  # twice is harmless
     assert pool.submit(lambda: 7).result(timeout=10) == 7
+
+
+def test_errors_on_both_sides_raise_the_callers_and_leave_nothing_behind():
+    with Lockstep(shared_pool()) as ls:
+        with pytest.raises(KeyError):
+            ls.both(lambda: {}["x"], lambda: 1 / 0)
+        ls.both(lambda: None, lambda: None)  # the partner's error of the last phase is not raised here

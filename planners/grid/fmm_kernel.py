@@ -65,6 +65,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from planners.grid.lattice import step_coords
+
 FAR, NARROW, FROZEN, MASK = 0, 1, 2, 3
 # One byte per node: the state above in bits 0-1, phi's sign in bits 2-3 (the march reads phi only
 # for its sign, in the second-order term's flip), bit 4 a watched node; one line of memory, not three.
@@ -457,7 +459,10 @@ def _point_source(valid, rate, shape, q_lo, h, goal, r0, floor, phi, speed, flag
     for c in range(last):
         x = q_lo[n - 1] + c * h - goal[n - 1]
         xsq[c] = x * x
-    prow = np.zeros(max(n - 1, 1), np.int64)  # the row's padded coordinates, counted up like an odometer
+    prow = np.zeros(n - 1, np.int64)  # the row's padded coordinates (step_coords, once per row)
+    pshape = np.empty(n - 1, np.int64)
+    for d in range(n - 1):
+        pshape[d] = shape[d] + 2 * PAD
     i = 0  # the node's index in the grid (unpadded)
     pi = 0
     for _ in range(rows):
@@ -484,13 +489,8 @@ def _point_source(valid, rate, shape, q_lo, h, goal, r0, floor, phi, speed, flag
                 speed[pi] = 1.0
                 flag[pi] = MASK
             pi += 1
-        d = n - 2
-        while d >= 0:
-            prow[d] += 1
-            if prow[d] < shape[d] + 2 * PAD:
-                break
-            prow[d] = 0
-            d -= 1
+        if n > 1:
+            step_coords(prow, pshape)
 
 
 def point_source_march(valid: np.ndarray, rate: np.ndarray, shape: tuple[int, ...], q_lo: np.ndarray, h: float,

@@ -71,6 +71,7 @@ from numba.core import cgutils, types
 from numba.extending import intrinsic
 
 from planners.grid.exact_edges import cost_arrays, costs_from
+from planners.grid.threads import row_pointer
 
 # node states (SearchResult.state); in the kernel, pos[v] >= 0 is OPEN, _POS_NEW and _POS_CLOSED the others
 _POS_NEW, _POS_CLOSED = -1, -2
@@ -96,11 +97,7 @@ def prefetch(typingctx, arr, idx):  # pragma: no cover - compiled
     sig = types.void(arr, types.intp)
 
     def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        zero = context.get_constant(types.intp, 0)
-        index = [args[1]] + [zero] * (aryty.ndim - 1)
-        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, index, wraparound=False)
+        ptr = row_pointer(context, builder, signature.args[0], args[0], args[1])
         i8p = ir.IntType(8).as_pointer()
         i32 = ir.IntType(32)
         fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),

@@ -41,15 +41,22 @@ def shared_pool() -> ThreadPoolExecutor:
         return _pool
 
 
+def row_pointer(context, builder, aryty, ary, idx):  # pragma: no cover - compiled (code generation)
+    """In an intrinsic's code generation: the pointer to ``ary[idx]`` (row ``idx``'s first element when
+    ``ary`` has more dimensions), no bounds check, no wraparound."""
+    arr = context.make_array(aryty)(context, builder, ary)
+    zero = context.get_constant(types.intp, 0)
+    return cgutils.get_item_pointer(context, builder, aryty, arr, [idx] + [zero] * (aryty.ndim - 1),
+                                    wraparound=False)
+
+
 @intrinsic
 def _load_acquire(typingctx, arr, idx):  # pragma: no cover - compiled
     """``arr[idx]`` of an int64 array, an atomic load with acquire order (never hoisted out of a loop)."""
     sig = types.int64(arr, types.intp)
 
     def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1]], wraparound=False)
+        ptr = row_pointer(context, builder, signature.args[0], args[0], args[1])
         return builder.load_atomic(ptr, "acquire", 8)
 
     return sig, codegen
@@ -62,9 +69,7 @@ def _store_release(typingctx, arr, idx, val):  # pragma: no cover - compiled
     sig = types.void(arr, types.intp, types.int64)
 
     def codegen(context, builder, signature, args):
-        aryty = signature.args[0]
-        ary = context.make_array(aryty)(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, aryty, ary, [args[1]], wraparound=False)
+        ptr = row_pointer(context, builder, signature.args[0], args[0], args[1])
         builder.store_atomic(args[2], ptr, "release", 8)
         return context.get_dummy_value()
 
@@ -141,8 +146,8 @@ class Lockstep:
         finally:
             _wait(self._ctl, 8, self._seq)
             self._task = None
-        if self._error is not None:
-            exc, self._error = self._error, None
+            exc, self._error = self._error, None  # taken here: raised below, or dropped for the caller's own
+        if exc is not None:
             raise exc
 
     def close(self) -> None:
